@@ -273,3 +273,17 @@ def test_start_inside_a_conflict_zone_is_reported() -> None:
     res = simulate(sc, "optimal", duration=5.0)
     acts = res.logs[1].activations
     assert acts and acts[0]["case"] == "uncoordinated_pass" and acts[0]["zone"] == "m1"
+
+
+def test_loading_sumo_prints_nothing() -> None:
+    # libsumo warns on stdout at import when pyarrow is not the Arrow it was built against;
+    # every `udssc plan` would show that warning to the user.
+    import subprocess
+
+    out = subprocess.run(
+        [sys.executable, "-c", "import libsumo, pyarrow.parquet"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert (out.stdout, out.stderr) == ("", "")
