@@ -13,7 +13,7 @@ import yaml
 
 from cityspec.errors import ConfigError
 from cityspec.profiles import load_profiles
-from cityspec.scenario import Scenario, load_scenario
+from cityspec.scenario import DRIVERS, Scenario, VehicleSpec, load_scenario
 from cityspec.wire_auth import load_key
 from mainframe.control import SUN_PATH_MAX
 from mainframe.core import CavSpec, CoreSettings
@@ -236,16 +236,17 @@ def load_config(
     seen: set[int] = set()
     for i, node in enumerate(top["cavs"]):
         w = f"cavs[{i}]"
-        c.keys(node, w, {"id", "address", "route", "key_file"}, {"id", "address"})
+        c.keys(node, w, {"id", "address", "route", "key_file", "driver"}, {"id"})
         vid = node["id"]
         if isinstance(vid, bool) or not isinstance(vid, int) or not 0 < vid < 65536:
             raise c.fail(f"{w}.id", f"expected an integer 1..65535, got {vid!r}")
         if vid in seen:
             raise c.fail(f"{w}.id", f"duplicate vehicle id {vid}")
         seen.add(vid)
+        spec = next((v for v in scenario.vehicles if v.id == vid), None)
+        human = _driver(c, node, w, vid, spec, scenario.path)
         route_id = node.get("route")
         if route_id is None:
-            spec = next((v for v in scenario.vehicles if v.id == vid), None)
             if spec is None:
                 raise c.fail(f"{w}.route", f"vehicle {vid} is not in the scenario; give a route")
             route_id = spec.route
@@ -256,31 +257,31 @@ def load_config(
             )
         if len(str(route_id).encode("ascii", "replace")) > 16:
             raise c.fail(f"{w}.route", "route ids on the wire are at most 16 ASCII bytes")
-        if vid not in profiles:
+        profile = profiles.get(vid)
+        if profile is None and human and spec is not None:
+            profile = cruise_profiles(scenario)[vid]  # never sent: it only places the car
+        if profile is None:
             if prof_dir is None:
                 raise c.fail(f"{w}.id", f"vehicle {vid} has no start position in the scenario")
             raise c.fail(f"{w}.id", f"no profile vehicle-{vid}.csv in {prof_dir}")
-        if node.get("key_file"):
-            key: bytes | None = load_key(c.path(node["key_file"], f"{w}.key_file"))
+        key: bytes | None = None
+        if human:
+            pass  # nothing is ever sent to it or accepted from it: no key
+        elif node.get("key_file"):
+            key = load_key(c.path(node["key_file"], f"{w}.key_file"))
         elif key_dir is not None:
             key = load_key(key_dir / f"cav-{vid}.key")
         else:
             key = default_key
-        if key is None and not insecure:
+        if key is None and not insecure and not human:
             raise c.fail(
                 f"{w}.key_file",
                 f"no key for vehicle {vid}: give key_dir or cavs[].key_file "
                 "(udssc-mainframe keygen FILE), or set insecure: true to run unauthenticated",
             )
+        address = None if human else parse_address(node["address"], file, f"{w}.address")
         cavs.append(
-            CavSpec(
-                vid,
-                route_id,
-                scenario.routes[route_id],
-                parse_address(node["address"], file, f"{w}.address"),
-                profiles[vid],
-                key,
-            )
+            CavSpec(vid, route_id, scenario.routes[route_id], address, profile, key, human=human)
         )
     return MainframeConfig(
         path=p,
@@ -299,6 +300,41 @@ def load_config(
         **_observers(c, top),
         profile_dir=prof_dir,
     )
+
+
+def _driver(
+    c: _Check, node: dict[str, Any], w: str, vid: int, spec: VehicleSpec | None, scenario: str
+) -> bool:
+    """True for a human-driven car. The driver is the scenario's (``driver: human``) or, for a
+    car the scenario does not list, ``cavs[].driver``; where both say it they must agree. A
+    human-driven car has no client: no address, no key. A CAV needs its address."""
+    given = node.get("driver")
+    if given is not None and given not in DRIVERS:
+        raise c.fail(f"{w}.driver", f"expected one of {', '.join(DRIVERS)}, got {given!r}")
+    if given is not None and spec is not None and given != spec.driver:
+        raise c.fail(
+            f"{w}.driver",
+            f"vehicle {vid} is driver: {spec.driver} in the scenario {scenario}; the config "
+            "must agree (change the scenario, or leave driver out here)",
+        )
+    driver = given or (spec.driver if spec is not None else "cav")
+    if driver == "human":
+        said = "in the scenario" if given is None else "here"
+        for k in ("address", "key_file"):
+            if k in node:
+                raise c.fail(
+                    f"{w}.{k}",
+                    f"vehicle {vid} is human-driven (driver: human {said}): it has no udssc "
+                    f"client and is never sent a packet, so it takes no {k}; remove it",
+                )
+        return True
+    if "address" not in node:
+        raise c.fail(
+            f"{w}.address",
+            f"missing: vehicle {vid} is a CAV and needs the host:port its udssc-cav listens "
+            "on (a car with no client is marked driver: human in the scenario)",
+        )
+    return False
 
 
 def _observers(c: _Check, top: dict[str, Any]) -> dict[str, Any]:

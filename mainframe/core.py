@@ -27,6 +27,7 @@ from mainframe.pose_guard import ALARMS, PoseChecks, PoseGuard
 from mainframe.preflight import not_driving
 from mainframe.profile_bank import HorizonSampler, ProfileBank
 from mainframe.roadmap import RoadMap
+from mainframe.speed_meter import SpeedMeter
 from mainframe.supervisor import Supervisor, SupervisorRules
 
 
@@ -40,8 +41,8 @@ class CavSpec:
     """route id in the scenario"""
     route: Route
     """the route geometry (start pose = route.pose_at(profile.s0))"""
-    address: tuple[str, int]
-    """(host, UDP port) the CAV listens on"""
+    address: tuple[str, int] | None
+    """(host, UDP port) the CAV listens on; None for a human-driven car (never sent a packet)"""
     profile: SpeedProfile
     """its speed profile, testbed scale, times from the experiment start"""
     key: bytes | None = None
@@ -87,7 +88,8 @@ class TickOutput:
     overwritten by the next tick (copy with bytes() to keep one)."""
 
     packets: list[memoryview]
-    addresses: list[tuple[str, int]]
+    addresses: list[tuple[str, int] | None]
+    """None for a human-driven car: its packet is built (one batch) but never sent"""
     vehicle_ids: list[int]
     t_us: int = 0
     """µs, the experiment time carried by this tick"""
@@ -117,7 +119,8 @@ class MainframeCore:
         self.n = len(cavs)
         self._index = {vid: i for i, vid in enumerate(ids)}
         self.keys = KeyRing(None, {c.vehicle_id: c.key for c in cavs if c.key is not None})
-        self._ids = frozenset(ids)
+        # A human-driven car sends nothing: a status claiming its id is refused as unknown.
+        self._senders = frozenset(c.vehicle_id for c in cavs if not c.human)
         # Sessions only for keyed CAVs (without a key nothing can be protected), and only
         # for configured ids: an unknown id is refused before any state is kept for it.
         self.sessions = Sessions(session, learn=False)
@@ -159,7 +162,9 @@ class MainframeCore:
         self._frozen_s = self.bank.s0.copy()
         self._last_s = self.bank.s0.copy()
         self._last_t_us = 0
-        self.links = [CavLink(c.vehicle_id, c.route_id) for c in cavs]
+        self.links = [CavLink(c.vehicle_id, c.route_id, c.human) for c in cavs]
+        self.speeds = SpeedMeter(self.n)
+        """every car's speed as motion capture measures it (ctl status, the desk)"""
         self.status_rejected: Counter[str] = Counter()
         self.status_accepted = 0
         self.poses_unknown = 0
@@ -261,7 +266,7 @@ class MainframeCore:
             self._on_info(now, data)
             return None
         try:
-            msg = wire.decode(data, self.keys, accept=_STATUS_ONLY, vehicles=self._ids)
+            msg = wire.decode(data, self.keys, accept=_STATUS_ONLY, vehicles=self._senders)
             assert isinstance(msg, wire.Status)  # decode took status only
             i = self._index[msg.vehicle_id]
             if self.keys.signer(msg.vehicle_id) is not None:
@@ -282,7 +287,7 @@ class MainframeCore:
 
     def _on_info(self, now: float, data: bytes | bytearray | memoryview) -> None:
         try:
-            info = decode_car_info(data, self.keys, vehicles=self._ids)
+            info = decode_car_info(data, self.keys, vehicles=self._senders)
             if self.keys.signer(info.vehicle_id) is not None:
                 why = self.info_sessions.check(info, now)
                 if why is not None:
@@ -330,6 +335,7 @@ class MainframeCore:
         age_us = np.clip(np.rint((now - self.pstamp) * 1e6), 0.0, float(wire.U32))
         valid = age_us <= self._max_age_us
         rec["x"], rec["y"], rec["theta"] = self.px, self.py, self.pth
+        self.speeds.update(self.px, self.py, self.pstamp)
         rec["pose_age_us"] = age_us
         samples = rec["samples"]
         tflags = valid.astype(np.uint8)
@@ -380,7 +386,12 @@ class MainframeCore:
     # -- status -------------------------------------------------------------------------------
 
     def fleet_rows(self, now: float) -> list[FleetRow]:
-        return [link.row(now, self.settings.link_timeout_s) for link in self.links]
+        timeout, max_age = self.settings.link_timeout_s, self.settings.pose_max_age_s
+        age = now - self.pstamp
+        return [
+            link.row(now, timeout, self.speeds.speed(i, now, max_age), bool(age[i] <= max_age))
+            for i, link in enumerate(self.links)
+        ]
 
     def summary(self, now: float) -> dict[str, object]:
         """State and counters for ``ctl status`` and the logs (JSON-serialisable)."""

@@ -27,13 +27,15 @@ class FleetRow:
     route: str
     """route id it drives"""
     link: str
-    """'up' (status within the link timeout), 'down' (it stopped), or 'never'"""
+    """'up' (status within the link timeout), 'down' (it stopped), 'never', or 'none' (a
+    human-driven car: no client, no link)"""
     status_age_s: float | None
     """s since the last accepted status, None if never"""
     loss_pct: float
     """%, status packets lost (sequence gaps) out of those expected"""
     mode: str
-    """the mode the CAV reports (lower case), '-' if never heard"""
+    """the mode the CAV reports (lower case), '-' if never heard; a human-driven car's is
+    'tracked' (a fresh pose from motion capture) or 'untracked'"""
     soc: int | None
     """%, state of charge"""
     battery_v: float | None
@@ -51,14 +53,20 @@ class FleetRow:
     mainframe cannot hear it (no status, not authenticated, ...)"""
     rejected: int
     """count, status packets from this CAV rejected by the mainframe (auth, replay, malformed)"""
+    driver: str = "cav"
+    """'cav' (commanded) or 'human' (tracked by motion capture only, never sent a packet)"""
+    speed_mps: float | None = None
+    """m/s, its speed as motion capture measures it (None: not measured, or no fresh pose)"""
 
 
 class CavLink:
     """What the mainframe knows about one CAV's uplink."""
 
-    def __init__(self, vehicle_id: int, route: str) -> None:
+    def __init__(self, vehicle_id: int, route: str, human: bool = False) -> None:
         self.vehicle_id = vehicle_id
         self.route = route
+        self.human = human
+        """a human-driven car: it has no link (a status claiming its id is refused)"""
         self.last: Status | None = None
         self.last_at: float | None = None
         self.received = 0
@@ -106,7 +114,29 @@ class CavLink:
     def alive(self, now: float, timeout_s: float) -> bool:
         return self.last_at is not None and now - self.last_at <= timeout_s
 
-    def row(self, now: float, timeout_s: float) -> FleetRow:
+    def row(
+        self, now: float, timeout_s: float, speed_mps: float | None = None, tracked: bool = False
+    ) -> FleetRow:
+        """``speed_mps`` and ``tracked`` (a fresh pose) come from motion capture."""
+        if self.human:
+            return FleetRow(
+                vehicle_id=self.vehicle_id,
+                route=self.route,
+                link="none",
+                status_age_s=None,
+                loss_pct=0.0,
+                mode="tracked" if tracked else "untracked",
+                soc=None,
+                battery_v=None,
+                lateral_m=None,
+                along_m=None,
+                overruns=None,
+                last_error="-",
+                reason="-" if tracked else "not seen by motion capture",
+                rejected=self.rejected,
+                driver="human",
+                speed_mps=speed_mps,
+            )
         st = self.last
         expected = self.received + self.lost
         link = "never" if st is None else ("up" if self.alive(now, timeout_s) else "down")
@@ -136,6 +166,7 @@ class CavLink:
             last_error=err or "-",
             rejected=self.rejected,
             reason=reason,
+            speed_mps=speed_mps,
         )
 
 
@@ -145,6 +176,7 @@ def format_table(rows: list[dict[str, object]]) -> str:
         "id",
         "route",
         "link",
+        "driver",
         "age s",
         "loss %",
         "mode",
@@ -153,6 +185,7 @@ def format_table(rows: list[dict[str, object]]) -> str:
         "lat mm",
         "along mm",
         "overruns",
+        "v m/s",
         "rejected",
         "last error",
         "why not driving",
@@ -168,6 +201,7 @@ def format_table(rows: list[dict[str, object]]) -> str:
                 str(r["vehicle_id"]),
                 str(r["route"]),
                 str(r["link"]),
+                str(r.get("driver", "cav")),
                 num(r["status_age_s"], ".1f"),
                 num(r["loss_pct"], ".1f"),
                 str(r["mode"]),
@@ -176,6 +210,7 @@ def format_table(rows: list[dict[str, object]]) -> str:
                 num(r["lateral_m"], ".1f", 1e3),
                 num(r["along_m"], ".1f", 1e3),
                 "-" if r["overruns"] is None else str(r["overruns"]),
+                num(r.get("speed_mps"), ".3f"),
                 str(r["rejected"]),
                 str(r["last_error"]),
                 str(r.get("why") or r.get("reason") or "-"),
@@ -184,7 +219,7 @@ def format_table(rows: list[dict[str, object]]) -> str:
     widths = [max(len(line[c]) for line in lines) for c in range(len(head))]
     return "\n".join(
         "  ".join(
-            cell.rjust(w) if c not in (1, 2, 5, 12, 13) else cell.ljust(w)
+            cell.rjust(w) if c not in (1, 2, 3, 6, 14, 15) else cell.ljust(w)
             for c, (cell, w) in enumerate(zip(line, widths, strict=True))
         ).rstrip()
         for line in lines

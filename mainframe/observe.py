@@ -116,7 +116,7 @@ class LiveFleet:
             row = rows.get(cav.vehicle_id)
             desired: tuple[float, float] | None = None
             horizon: list[tuple[float, float]] = []
-            if pts is not None:
+            if pts is not None and not cav.human:  # a human car has no plan to draw
                 line = pts[k].tolist()
                 desired = (line[0][0], line[0][1])
                 horizon = [(a, b) for a, b in line]

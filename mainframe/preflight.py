@@ -20,6 +20,8 @@ INFO_MAX_AGE_S = 3.0
 """s: a CAR_INFO older than this (they come at 1 Hz) counts as missing"""
 EMULATOR_BUILD_ID = 0x454D5531
 CHECKS = ("link", "pose", "battery", "firmware", "auth", "calibration", "car")
+HUMAN_DETAIL = "not checked: human-driven, no udssc client"
+"""what a human-driven car's items other than the pose say (only motion capture sees it)"""
 
 
 @dataclass(frozen=True)
@@ -42,6 +44,8 @@ class CarPreflight:
     """id of the CAV"""
     checks: tuple[Check, ...]
     """the items, in CHECKS order"""
+    human: bool = False
+    """a human-driven car: only its pose is checked (it has no client and is never commanded)"""
 
     @property
     def ready(self) -> bool:
@@ -141,6 +145,11 @@ def preflight(core: MainframeCore, now: float) -> list[CarPreflight]:
     """Every car's preflight at ``now``, in fleet order."""
     out = []
     for i, link in enumerate(core.links):
+        if core.cavs[i].human:
+            link_item = Check("link", True, "none: human-driven, never sent a packet")
+            rest = tuple(Check(name, True, HUMAN_DETAIL) for name in CHECKS[2:])
+            out.append(CarPreflight(link.vehicle_id, (link_item, _pose(core, i, now), *rest), True))
+            continue
         checks = (
             _link(core, i, now),
             _pose(core, i, now),
@@ -157,6 +166,9 @@ def preflight(core: MainframeCore, now: float) -> list[CarPreflight]:
 def not_driving(core: MainframeCore, i: int, now: float) -> str:
     """Why car ``i`` is not driving, in words ('' while it reports RUN)."""
     link = core.links[i]
+    if link.human:  # never commanded: it drives when its driver does; say when it is unseen
+        pose = _pose(core, i, now)
+        return "" if pose.ok else pose.detail
     st = link.last
     rejected = link.rejected_words(now, core.settings.link_timeout_s)
     if rejected:  # it sends, but its status does not authenticate (or is not bound yet)
@@ -181,7 +193,12 @@ def not_driving(core: MainframeCore, i: int, now: float) -> str:
 def as_json(rows: list[CarPreflight]) -> list[dict[str, object]]:
     """JSON-serialisable rows for the control socket."""
     return [
-        {"vehicle_id": r.vehicle_id, "ready": r.ready, "checks": [asdict(c) for c in r.checks]}
+        {
+            "vehicle_id": r.vehicle_id,
+            "driver": "human" if r.human else "cav",
+            "ready": r.ready,
+            "checks": [asdict(c) for c in r.checks],
+        }
         for r in rows
     ]
 
@@ -191,7 +208,8 @@ def format_preflight(rows: list[dict[str, object]]) -> str:
     lines = []
     for r in rows:
         verdict = "READY" if r["ready"] else "NOT READY"
-        lines.append(f"car {r['vehicle_id']}: {verdict}")
+        who = " (human-driven)" if r.get("driver") == "human" else ""
+        lines.append(f"car {r['vehicle_id']}{who}: {verdict}")
         for c in r["checks"]:  # type: ignore[attr-defined]
             mark = "pass" if c["ok"] else "FAIL"
             lines.append(f"  {mark:4}  {c['name']:<11}  {c['detail']}")

@@ -143,6 +143,7 @@ class MainframeDaemon:
             log.info(
                 "ready",
                 cavs=self.core.n,
+                human=[c.vehicle_id for c in cfg.cavs if c.human],
                 status=f"{self.status_address}",
                 control=str(cfg.control_socket),
                 pose_source=self.pose_source.name,
@@ -150,7 +151,7 @@ class MainframeDaemon:
                 rate_hz=cfg.core.rate_hz,
                 **shown,
             )
-            unsigned = [c.vehicle_id for c in cfg.cavs if c.key is None]
+            unsigned = [c.vehicle_id for c in cfg.cavs if c.key is None and not c.human]
             if unsigned:
                 log.warning(
                     "insecure",
@@ -183,8 +184,11 @@ class MainframeDaemon:
     def _resolve(self, family: int) -> list[Any]:
         """CAV addresses as numeric socket addresses, resolved once (a host name in sendto
         would be a DNS lookup per packet)."""
-        out = []
+        out: list[Any] = []
         for i, cav in enumerate(self.cfg.cavs):
+            if cav.address is None:  # human-driven: never sent a packet
+                out.append(None)
+                continue
             host, port = cav.address
             try:
                 info = socket.getaddrinfo(host, port, family, socket.SOCK_DGRAM)
@@ -345,6 +349,8 @@ class MainframeDaemon:
         sendto = sock.sendto
         ok = dropped = errors = 0
         for pkt, addr in zip(out.packets, self._addresses, strict=True):
+            if addr is None:
+                continue
             try:
                 sendto(pkt, addr)
                 ok += 1

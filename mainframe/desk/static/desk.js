@@ -1,7 +1,10 @@
 // udssc control desk: draws the map and the fleet from the daemon's WebSocket frames.
 "use strict";
 const COLORS = { run: "#26a640", armed: "#f2a619", hold: "#4d80e6", idle: "#8c8c8c",
-                 stop: "#d93333", fault: "#d93333", never: "#4d4d4d", down: "#4d4d4d" };
+                 stop: "#d93333", fault: "#d93333", never: "#4d4d4d", down: "#4d4d4d",
+                 tracked: "#9b4dca", untracked: "#4d4d4d" };  // human-driven: tracked only
+// A human-driven car has no link ("none"): its mode says whether motion capture sees it.
+const linkOk = (link) => link === "up" || link === "none";
 const canvas = document.getElementById("map");
 const ctx = canvas.getContext("2d");
 const token = new URLSearchParams(location.search).get("token");
@@ -59,7 +62,7 @@ function drawCar(c) {
     ctx.fillStyle = "#4d80e6"; ctx.beginPath(); ctx.arc(u, v, 0.015 * s, 0, 2 * Math.PI); ctx.fill();
   }
   if (c.x === null) return;
-  const state = c.link === "up" ? c.mode : c.link;
+  const state = linkOk(c.link) ? c.mode : c.link;
   const cx = c.x, cy = c.y;  // the tracked reference point is the middle of the footprint
   const [u, v] = toCanvas(cx, cy);
   ctx.save(); ctx.translate(u, v); ctx.rotate(-c.theta);
@@ -68,7 +71,7 @@ function drawCar(c) {
   ctx.strokeRect(-0.5 * len * s, -0.5 * wid * s, len * s, wid * s);
   ctx.restore();
   ctx.fillStyle = "#000"; ctx.font = "11px sans-serif"; ctx.fillText(String(c.id), u + 6, v - 6);
-  if (c.link !== "up" || c.mode === "fault" || c.error !== "none") {
+  if (!linkOk(c.link) || c.mode === "fault" || c.mode === "untracked" || c.error !== "none") {
     ctx.strokeStyle = "#d93333"; ctx.lineWidth = 2; ctx.beginPath();
     ctx.arc(u, v, 0.16 * s, 0, 2 * Math.PI); ctx.stroke();
   }
@@ -89,7 +92,7 @@ function drawTable(rows) {
   }
   const body = table.tBodies[0];
   body.innerHTML = rows.map(r => `<tr data-id="${r.vehicle_id}">` + keys.map(k => {
-    const bad = (k === "link" && r[k] !== "up") || (k === "last_error" && !["none", "-", ""].includes(r[k]));
+    const bad = (k === "link" && !linkOk(r[k])) || (k === "mode" && r[k] === "untracked") || (k === "last_error" && !["none", "-", ""].includes(r[k]));
     return `<td data-key="${k}"${bad ? ' class="bad"' : ""}>${fmt(r[k])}</td>`;
   }).join("") + "</tr>").join("");
 }
