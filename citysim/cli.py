@@ -118,8 +118,20 @@ def add_parser(subparsers: Any) -> None:
         action="store_true",
         help="send every car its plan unchanged (no fleet supervisor)",
     )
+    add_penetration_option(p)
     add_link_options(p)
     p.set_defaults(func=run)
+
+
+def add_penetration_option(p: argparse.ArgumentParser) -> None:
+    """``--penetration P``, the same in ``udssc sim`` and ``udssc demo`` (and a sweep's axis)."""
+    p.add_argument(
+        "--penetration",
+        type=_fraction,
+        metavar="P",
+        help="share of CAVs, the others human-driven, chosen by --seed (0.5 or 50%%; "
+        "default: the drivers the scenario marks)",
+    )
 
 
 def add_fault_option(p: argparse.ArgumentParser) -> None:
@@ -140,6 +152,10 @@ def run(args: argparse.Namespace) -> int:
     from citysim.summary import build_summary, route_table, write_summary
 
     scenario = load_scenario(args.scenario)
+    if args.penetration is not None:
+        from citysim.human import with_penetration
+
+        scenario = with_penetration(scenario, args.penetration, args.seed)
     faults = parse_faults(args.fault, [v.id for v in scenario.vehicles])
     if args.live and (args.profiles or args.no_supervisor):
         raise UdsscError("--live takes no --profiles and needs the supervisor")

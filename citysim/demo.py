@@ -150,16 +150,20 @@ def _command(layout: DemoLayout, cmd: str) -> None:
 
 
 def _fleet_line(status: dict[str, Any], duration: float) -> str:
-    rows = status.get("fleet", [])
+    every = status.get("fleet", [])
+    rows = [r for r in every if r.get("driver", "cav") == "cav"]
     up = sum(1 for r in rows if r["link"] == "up")
     modes = Counter(r["mode"] for r in rows)
+    humans = [r for r in every if r.get("driver") == "human"]
+    tracked = sum(r["mode"] == "tracked" for r in humans)
+    human_text = f"   human-driven tracked {tracked}/{len(humans)}" if humans else ""
     lat = [abs(r["lateral_m"]) for r in rows if r["lateral_m"] is not None]
     t = status.get("t_s") or 0.0
     worst = f"{1000 * max(lat):.1f} mm" if lat else "-"
     mode_text = " ".join(f"{m}:{n}" for m, n in sorted(modes.items()))
     return (
         f"  t = {t:5.1f} / {duration:.0f} s   links up {up}/{len(rows)}   {mode_text}"
-        f"   worst lateral {worst}"
+        f"   worst lateral {worst}{human_text}"
     )
 
 
@@ -181,8 +185,9 @@ def run_realtime(
     With ``desk_port`` the mainframe serves its control desk there. The world applies
     ``faults`` to the cars; the demo itself stalls the mainframe (SIGSTOP, SIGCONT)."""
     layout = write_configs(
-        scenario, profiles, run_dir, time_scale=time_scale, seed=seed, desk_port=desk_port
-    )
+        scenario, profiles, run_dir, time_scale=time_scale, seed=seed, desk_port=desk_port,
+        duration=duration,
+    )  # fmt: skip
     if faults:
         world = json.loads(layout.world_spec.read_text())
         world["faults"] = [f.spec() for f in faults if f.kind != "mainframe-stall"]
@@ -241,9 +246,12 @@ def run_realtime(
         _wait_for("every car's status link", all_up, fleet, READY_TIMEOUT_S)
         _wait_for("every car's preflight (udssc-mainframe ctl preflight)", preflight_ok, fleet,
                   READY_TIMEOUT_S)  # fmt: skip
-        say(f"  {n} cars, the mainframe and the world are up, preflight passed; arming")
+        humans = len(scenario.vehicles) - n
+        driven = f" and {humans} human-driven (the world drives them)" if humans else ""
+        say(f"  {n} CAVs{driven}, the mainframe and the world are up, preflight passed; arming")
+        clients = [p for name, p in fleet.priorities.items() if name.startswith("cav-")]
         say(f"  priorities: mainframe {fleet.priorities['mainframe']}, world"
-            f" {fleet.priorities['world']}, clients {fleet.priorities[f'cav-{vid}']}")  # fmt: skip
+            f" {fleet.priorities['world']}, clients {clients[-1] if clients else '-'}")  # fmt: skip
         _command(layout, "arm")
         time.sleep(ARM_HOLD_S / time_scale)
         _command(layout, "start")

@@ -13,7 +13,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from citysim.cli import add_fault_option, positive_seconds, profiles_for
+import yaml
+
+from citysim.cli import add_fault_option, add_penetration_option, positive_seconds, profiles_for
 from cityspec import cliopts
 from cityspec.cliopts import EXIT_FAILURE, console
 from cityspec.errors import UdsscError
@@ -56,8 +58,29 @@ def add_parser(subparsers: Any) -> None:
         metavar="PORT",
         help="port of the control desk on 127.0.0.1 (default: a free one; 0: no desk)",
     )
+    add_penetration_option(p)
     add_fault_option(p)
     p.set_defaults(func=run)
+
+
+def with_drivers_file(scenario: Scenario, penetration: float, seed: int, out: Path) -> Scenario:
+    """The scenario with a share ``penetration`` of CAVs (citysim.human.with_penetration),
+    written to ``out/scenario.yaml`` and loaded from there: the mainframe, the clients and the
+    world read the drivers from that file, as a lab's processes read theirs."""
+    from citysim.human import with_penetration
+
+    chosen = with_penetration(scenario, penetration, seed)
+    driver = {v.id: v.driver for v in chosen.vehicles}
+    data = yaml.safe_load(Path(scenario.path).read_text())
+    for node in data["vehicles"]:
+        node["driver"] = driver[node["id"]]
+    path = out / "scenario.yaml"
+    humans = ", ".join(str(v.id) for v in chosen.vehicles if v.human) or "none"
+    path.write_text(
+        f"# {Path(scenario.path).name} at {100 * penetration:g} % CAVs (seed {seed}); "
+        f"human-driven: {humans}\n" + yaml.safe_dump(data, sort_keys=False)
+    )
+    return load_scenario(path)
 
 
 def _planned(scenario: Scenario, out: Path, duration: float, seed: int) -> dict[str, Path] | None:
@@ -178,7 +201,14 @@ def run(args: argparse.Namespace) -> int:
         raise UdsscError(
             f"cannot create the run directory: {err.strerror}", file=str(out)
         ) from None
-    console.info(f"udssc demo: {scenario.name}, {len(scenario.vehicles)} cars, run directory {out}")
+    if args.penetration is not None:
+        scenario = with_drivers_file(scenario, args.penetration, args.seed, out)
+        args.scenario = scenario.path  # the analysis reads the same file
+    humans = [v.id for v in scenario.vehicles if v.human]
+    driven = f" ({len(humans)} human-driven: {', '.join(map(str, humans))})" if humans else ""
+    console.info(
+        f"udssc demo: {scenario.name}, {len(scenario.vehicles)} cars{driven}, run directory {out}"
+    )
     if args.desk_port is None:
         from citysim.demo_config import free_tcp_port
 

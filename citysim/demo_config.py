@@ -49,7 +49,7 @@ class DemoLayout:
     mainframe_logs: Path
     """RUN/mainframe: poses.csv, status.csv, mainframe.jsonl"""
     cav_configs: dict[int, Path]
-    """vehicle id → RUN/config/cav-ID.yaml"""
+    """vehicle id → RUN/config/cav-ID.yaml (the CAVs only: a human-driven car has no client)"""
     cav_logs: Path
     """RUN/cav: the clients' CSV logs"""
     world_spec: Path
@@ -77,9 +77,11 @@ def write_configs(
     time_scale: float = 1.0,
     seed: int = 0,
     desk_port: int | None = None,
+    duration: float = float("inf"),
 ) -> DemoLayout:
     """Write the profiles, the mainframe config and the world spec of a run. The client configs
-    follow once the world has opened the ptys (``write_cav_configs``)."""
+    follow once the world has opened the ptys (``write_cav_configs``). The world drives the
+    human-driven cars for ``duration`` s of experiment time, then brings them to rest."""
     run_dir = run_dir.resolve()
     cfg = run_dir / "config"
     prof_dir = run_dir / "profiles"
@@ -88,15 +90,17 @@ def write_configs(
     # Authenticated like a lab fleet: one fresh key per car (0600), in RUN/keys.
     key_dir = run_dir / "keys"
     key_dir.mkdir(mode=0o700, exist_ok=True)
-    for v in scenario.vehicles:
+    cavs = [v for v in scenario.vehicles if not v.human]
+    for v in cavs:
         key = key_dir / f"cav-{v.id}.key"
         key.unlink(missing_ok=True)
         write_key(key)
     for vid, prof in profiles.items():
         write_profile(prof_dir / f"vehicle-{vid}.csv", prof)
-    ids = [v.id for v in scenario.vehicles]
+    ids = [v.id for v in cavs]
     ports = free_udp_ports(len(ids) + 2)
     status_port, vicon_port, cav_ports = ports[0], ports[1], ports[2:]
+    address = dict(zip(ids, cav_ports, strict=True))
     # AF_UNIX paths are limited to 107 bytes, so the socket lives in a private directory of this
     # user under /tmp (the daemon refuses a directory anyone else can write), not in RUN.
     sock = Path(tempfile.mkdtemp(prefix="udssc-demo-")) / "mainframe.sock"
@@ -132,9 +136,13 @@ def write_configs(
             "frame_rate_hz": 100,
             "latency_ms": 5,
         },
+        # A human-driven car (driver: human in the scenario) is listed with no address: the
+        # mainframe tracks it by motion capture and never sends it a packet.
         "cavs": [
-            {"id": vid, "address": f"{LOOPBACK}:{port}"}
-            for vid, port in zip(ids, cav_ports, strict=True)
+            {"id": v.id, "address": f"{LOOPBACK}:{address[v.id]}"}
+            if v.id in address
+            else {"id": v.id}
+            for v in scenario.vehicles
         ],
     }
     if desk_port is not None:
@@ -144,6 +152,8 @@ def write_configs(
     )
     world = {
         "out_dir": str(layout.world_dir),
+        "scenario": str(Path(scenario.path).resolve()),
+        "duration": duration,
         "time_scale": time_scale,
         "seed": seed,
         "vicon": [LOOPBACK, vicon_port],
@@ -155,7 +165,11 @@ def write_configs(
             "width": scenario.vehicle.width,
         },
         "cars": [
-            {"id": v.id, "start": list(scenario.routes[v.route].pose_at(profiles[v.id].s0))}
+            {
+                "id": v.id,
+                "start": list(scenario.routes[v.route].pose_at(profiles[v.id].s0)),
+                **({"human": True, "s0": profiles[v.id].s0} if v.human else {}),
+            }
             for v in scenario.vehicles
         ],
     }
@@ -167,6 +181,8 @@ def write_cav_configs(scenario: Scenario, layout: DemoLayout, ptys: dict[int, st
     """One client config per car; ``ptys`` maps vehicle id → its Nano's serial device."""
     status_port, cav_ports = ports_of(layout)
     for v in scenario.vehicles:
+        if v.human:
+            continue
         cav = {
             "vehicle_id": v.id,
             "scenario": str(Path(scenario.path).resolve()),
@@ -191,4 +207,6 @@ def ports_of(layout: DemoLayout) -> tuple[int, dict[int, int]]:
     """(status port, vehicle id → listen port) read back from the mainframe config."""
     data = yaml.safe_load(layout.mainframe_config.read_text())
     status = int(data["status_bind"].rsplit(":", 1)[1])
-    return status, {int(c["id"]): int(c["address"].rsplit(":", 1)[1]) for c in data["cavs"]}
+    return status, {
+        int(c["id"]): int(c["address"].rsplit(":", 1)[1]) for c in data["cavs"] if "address" in c
+    }

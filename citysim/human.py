@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 import random
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -98,6 +98,20 @@ def draw_driver(model: DriverModel, scenario: Scenario, rng: random.Random) -> D
         delta=model.delta,
         critical_gap=vary(model.critical_gap_s),
     )
+
+
+def with_penetration(scenario: Scenario, penetration: float, seed: int) -> Scenario:
+    """The scenario with a share ``penetration`` (0..1) of CAVs: the first round(p·N) vehicles
+    of a permutation seeded by ``seed`` are CAVs, the rest human-driven (so a CAV at 25 % stays
+    one at 50 %). The same choice in ``udssc sim``, ``udssc demo`` and ``udssc sweep``."""
+    ids = [v.id for v in scenario.vehicles]
+    order = list(ids)
+    random.Random(f"penetration:{seed}").shuffle(order)
+    cav = set(order[: round(penetration * len(ids))])
+    vehicles = tuple(
+        replace(v, driver="cav" if v.id in cav else "human") for v in scenario.vehicles
+    )
+    return replace(scenario, vehicles=vehicles)
 
 
 def idm_accel(d: Driver, v: float, gap: float, v_lead: float) -> float:

@@ -189,6 +189,13 @@ def route_table(summary: dict[str, Any]) -> str:
             f"{worst('along_rms_m', np.mean):>11}{worst('along_max_m', np.max):>11}"
         )
     sep = summary["min_separation_m"]
+    humans = [v["id"] for v in summary["vehicles"] if v.get("driver") == "human"]
+    if humans:
+        with_cav = sum(c["kind"] == "cav-human" for c in summary["collisions"])
+        lines.append(
+            f"human-driven cars: {', '.join(map(str, humans))} (no tracking errors: never"
+            f" commanded)   collisions between a CAV and a human-driven car: {with_cav}"
+        )
     between_humans = summary.get("human_collisions", [])
     if between_humans:
         lines.append(f"collisions between two human-driven cars: {len(between_humans)}")

@@ -11,18 +11,17 @@ from __future__ import annotations
 
 import json
 import os
-import random
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
 
+from citysim.human import with_penetration
 from citysim.sweep_spec import RunSpec, SweepSpec
 from cityspec.scenario import Scenario
 
@@ -123,18 +122,10 @@ def run_task(task: Task) -> dict[str, Any]:
 
 
 def with_drivers(scenario: Scenario, run: RunSpec) -> Scenario:
-    """The scenario with the run's share of CAVs: the first round(p·N) vehicles of a seeded
-    permutation are CAVs, the rest human-driven (so a CAV at 25 % stays one at 50 %)."""
+    """The scenario with the run's share of CAVs (citysim.human.with_penetration)."""
     if run.penetration is None:
         return scenario
-    ids = [v.id for v in scenario.vehicles]
-    order = list(ids)
-    random.Random(f"penetration:{run.seed}").shuffle(order)
-    cav = set(order[: round(run.penetration * len(ids))])
-    vehicles = tuple(
-        replace(v, driver="cav" if v.id in cav else "human") for v in scenario.vehicles
-    )
-    return replace(scenario, vehicles=vehicles)
+    return with_penetration(scenario, run.penetration, run.seed)
 
 
 def tasks(spec: SweepSpec) -> list[Task]:

@@ -9,7 +9,9 @@ mainframe as a real Vicon Tracker UDP object stream: fixed-size zero-padded data
 or with ``vicon_object_per_port`` one object per datagram, the i-th car's to port + i. With
 ``natnet`` instead of ``vicon`` as the destination it sends OptiTrack Motive's NatNet stream
 (``natnet_version``, ``natnet_up_axis``; rigid body id = vehicle id), to a multicast group too.
-It records the true motion to ``truth.csv``.
+It records the true motion to ``truth.csv``. The scenario's human-driven cars (``driver: human``)
+have no Nano and no pty: the world drives them with the driver model of ``udssc sim``
+(citysim.world_humans) and captures them like any other car.
 
 Run as ``python -m citysim.world SPEC.json``: SPEC names the scenario, the cars (id, start pose),
 the Vicon destination, the time scale and the output directory. It writes ``ptys.json``
@@ -39,6 +41,8 @@ from arduino_proto.emulator import EmulatedNano
 from citysim.faults import START_FILE, FaultSet, apply_motor, parse_fault
 from citysim.mocap import MocapModel, SimulatedMocap
 from citysim.vehicle import BicycleCar, CarGeometry
+from citysim.world_humans import HumanDrivers
+from cityspec.scenario import load_scenario
 from mainframe.natnet import encode_natnet, yaw_quaternion
 from mainframe.vicon import encode_vicon_blocks, encode_vicon_per_port
 
@@ -92,7 +96,19 @@ class World:
         )
         rng = random.Random(spec.get("seed", 0))
         self.ports: list[_Port] = []
+        self.humans: HumanDrivers | None = None
+        human = {int(c["id"]): float(c["s0"]) for c in spec["cars"] if c.get("human")}
+        if human:
+            scenario = load_scenario(spec["scenario"])
+            self.humans = HumanDrivers(
+                scenario,
+                {v.id: human.get(v.id, 0.0) for v in scenario.vehicles},
+                int(spec.get("seed", 0)),
+                float(spec.get("duration", float("inf"))),
+            )
         for car in spec["cars"]:
+            if car.get("human"):
+                continue
             master, path = _open_pty()
             body = BicycleCar.at_point(geo, *car["start"])
             self.ports.append(_Port(int(car["id"]), master, path, None, body))
@@ -100,7 +116,8 @@ class World:
             MocapModel(latency=spec.get("mocap_latency", 0.005)), random.Random(rng.random())
         )
         pattern = spec.get("name_pattern", "cav{id:02d}")
-        self.names = {p.vehicle_id: pattern.format(id=p.vehicle_id) for p in self.ports}
+        self.ids = sorted(int(c["id"]) for c in spec["cars"])
+        self.names = {vid: pattern.format(id=vid) for vid in self.ids}
         self.natnet = "vicon" not in spec
         host, port = spec["natnet"] if self.natnet else spec["vicon"]
         self.vicon_addr = (host, int(port))
@@ -109,8 +126,7 @@ class World:
         self.up = str(spec.get("natnet_up_axis", "y"))
         self.block_size = int(spec.get("vicon_block_size", 512))
         self.per_port = bool(spec.get("vicon_object_per_port", False))
-        order = sorted(p.vehicle_id for p in self.ports)
-        self.port_of = {vid: int(port) + i for i, vid in enumerate(order)}
+        self.port_of = {vid: int(port) + i for i, vid in enumerate(self.ids)}
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         if self.natnet and 224 <= int(host.split(".")[0]) <= 239:
             iface = socket.inet_aton(str(spec.get("natnet_interface", "127.0.0.1")))
@@ -132,7 +148,7 @@ class World:
 
     def experiment_time(self, now: float) -> float | None:
         """s since the experiment start (read from the demo's start file), or None."""
-        if self._t_start is None and self.faults and now >= self._next_look:
+        if self._t_start is None and (self.faults or self.humans) and now >= self._next_look:
             self._next_look = now + 0.05
             with contextlib.suppress(OSError, ValueError, KeyError):
                 self._t_start = float(json.loads((self.out / START_FILE).read_text())["t_world"])
@@ -200,6 +216,10 @@ class World:
                     self._step(tc - last, t_exp)
                     last = tc
                     poses = {p.vehicle_id: p.car.pose() for p in self.ports}
+                    speeds = {p.vehicle_id: p.car.v for p in self.ports}
+                    if self.humans is not None:
+                        poses.update(self.humans.poses())
+                        speeds.update(self.humans.speeds())
                     seen = {
                         v: pose
                         for v, pose in poses.items()
@@ -207,13 +227,11 @@ class World:
                     }
                     self.mocap.capture(tc, seen)
                     if self.mocap.frame % _TRUTH_EVERY == 0:
-                        for p in self.ports:
-                            x, y, th = poses[p.vehicle_id]
-                            if p.vehicle_id in self.removed:  # far off the floor
-                                x, y = -100.0 - 10.0 * p.vehicle_id, -100.0
-                            v = p.car.v
+                        for vid, (x, y, th) in poses.items():
+                            if vid in self.removed:  # far off the floor
+                                x, y = -100.0 - 10.0 * vid, -100.0
                             truth.write(
-                                f"{tc:.4f},{p.vehicle_id},{x:.5f},{y:.5f},{th:.5f},{v:.4f}\n"
+                                f"{tc:.4f},{vid},{x:.5f},{y:.5f},{th:.5f},{speeds[vid]:.4f}\n"
                             )
                 self._step(now - last, t_exp)
                 last = now
@@ -228,6 +246,13 @@ class World:
                 self.removed.add(p.vehicle_id)  # lifted off the floor for good
             if p.nano is not None and p.vehicle_id not in self.removed:
                 p.car.step(dt, p.nano.wheel_speed, p.nano.steer_angle)
+        if self.humans is not None:
+            if self.faults:
+                for vid in self.humans.cars:
+                    if self.faults.removed(vid, t_exp):
+                        self.removed.add(vid)
+            cavs = {p.vehicle_id: (*p.car.pose()[:2], p.car.v) for p in self.ports}
+            self.humans.advance(self.now(), dt, t_exp, cavs, self.removed)
 
     def _send_due(self, now: float) -> None:
         samples = self.mocap.due(now)
