@@ -143,6 +143,10 @@ def _mainframe_cases() -> list[Case]:
         ("cavs.0.route", "moon"),
         ("cavs.0.speed", 3),
         ("cavs.1.id", 1),
+        ("cavs.0.driver", "robot"),
+        ("cavs.0.driver", "human"),  # the scenario says cav
+        ("cavs.0", {"id": 1}),  # a CAV without its address
+        ("cavs.0", {"id": 99, "route": "north", "driver": "human", "address": "127.0.0.1:7009"}),
         ("pose_source", "vicon"),
         ("pose_source.type", "optitrack"),
         ("pose_source.bind", "0.0.0.0"),
