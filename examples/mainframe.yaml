@@ -49,6 +49,8 @@ pose_source:
 # pose_checks: {max_speed_mps: 1.5, max_accel_mps2: 6, noise_mm: 5}   # plausibility of each pose
 
 # The route of each CAV defaults to its route in the scenario; key_file per CAV overrides key_dir.
+# A human-driven car (driver: human in the scenario) is listed by its id alone, with no address
+# and no key: tracked by motion capture, never sent a packet (docs/human-cars.md), e.g. {id: 20}.
 cavs:
   - {id: 1, address: 127.0.0.1:6001}
   - {id: 2, address: 127.0.0.1:6002}
