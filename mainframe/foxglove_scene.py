@@ -18,6 +18,8 @@ _STATE_RGB = {  # mode/link → colour of a car on the map and in Foxglove
     "stop": (0.85, 0.2, 0.2),
     "fault": (0.85, 0.2, 0.2),
     "never": (0.3, 0.3, 0.3),
+    "tracked": (0.6, 0.3, 0.8),  # a human-driven car (link "none"): seen by motion capture
+    "untracked": (0.3, 0.3, 0.3),
 }
 
 
@@ -83,7 +85,7 @@ def cars_scene(views: list[CarView], geom: tuple[float, float]) -> Any:
     for v in views:
         if v.x is None or v.y is None or v.theta is None:
             continue
-        state = v.mode if v.link == "up" else v.link
+        state = v.mode if v.link in ("up", "none") else v.link
         pose = Pose(position=Vector3(x=v.x, y=v.y, z=0.02), orientation=_quat(v.theta))
         cubes = [CubePrimitive(pose=pose, size=Vector3(x=length, y=width, z=0.04),
                                color=_rgba(state, 0.9))]  # fmt: skip

@@ -26,6 +26,7 @@ from mainframe.observe import HORIZON_POINTS
 
 REPLAY_COMMANDS = ("play", "pause", "seek", "speed", "status")
 _LINK_TIMEOUT_S = 0.5
+_POSE_FRESH_S = 0.1  # s, a human-driven car is "tracked" with a pose this fresh (pose_max_age)
 
 
 def find_recording(run: Path) -> Path:
@@ -128,7 +129,7 @@ class Timeline:
             if pose is not None and pose[1]["t"] is not None:
                 t_exp = pose[1]["t"] if t_exp is None else max(t_exp, pose[1]["t"])
             desired, horizon = None, []
-            if tr is not None and tr[1]["mode"] in ("run", "hold"):
+            if tr is not None and tr[1]["mode"] in ("run", "hold") and not v.human:
                 s0 = tr[1]["s"] or 0.0
                 pts = [
                     [round(c, 5) for c in route.pose_at(float(s0 + d))[:2]] for d in tr[1]["ahead"]
@@ -138,6 +139,13 @@ class Timeline:
                 state = {"run": "run", "hold": "run"}.get(tr[1]["mode"], tr[1]["mode"])
             up = st is not None and t - st[0] <= _LINK_TIMEOUT_S
             srec = st[1] if st is not None else {}
+            link = "up" if up else ("never" if st is None else "down")
+            mode = srec.get("mode", "-")
+            if v.human:  # no link, never commanded: tracked or not, as the live desk shows it
+                link, mode = (
+                    "none",
+                    "tracked" if pose is not None and t - pose[0] <= _POSE_FRESH_S else "untracked",
+                )
             cars.append(
                 {
                     "id": v.id,
@@ -147,8 +155,8 @@ class Timeline:
                     "pose_age_s": None if pose is None else round(t - pose[0], 3),
                     "desired": desired,
                     "horizon": horizon,
-                    "mode": srec.get("mode", "-"),
-                    "link": "up" if up else ("never" if st is None else "down"),
+                    "mode": mode,
+                    "link": link,
                     "error": srec.get("error", "none"),
                 }
             )
@@ -156,8 +164,9 @@ class Timeline:
                 {
                     "vehicle_id": v.id,
                     "route": v.route,
-                    "link": cars[-1]["link"],
-                    "mode": srec.get("mode", "-"),
+                    "link": link,
+                    "driver": v.driver,
+                    "mode": mode,
                     "soc": srec.get("soc"),
                     "battery_v": None if "battery_mv" not in srec else srec["battery_mv"] / 1000,
                     "lateral_m": srec.get("lateral"),

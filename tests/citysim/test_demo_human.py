@@ -88,6 +88,19 @@ def test_demo_with_a_human_driven_car(tmp_path: Path, capsys: pytest.CaptureFixt
     driver = draw_driver(DriverModel(), sc, random.Random(f"driver:0:{HUMAN}"))
     assert 0.0 < v.max() <= driver.v0 + 1e-9
     assert np.all(v >= 0.0)
+    # The recording replays it as the live desk showed it: human, tracked, no plan drawn.
+    from mainframe.desk.replay import Timeline
+
+    timeline = Timeline(out / "mainframe" / "recording.mcap")
+    series = timeline.poses[HUMAN]
+    frame = timeline.frame(series.t[len(series.t) // 2])
+    car = next(c for c in frame["cars"] if c["id"] == HUMAN)
+    assert (car["link"], car["mode"], car["horizon"], car["desired"]) == (
+        "none", "tracked", [], None)  # fmt: skip
+    row = next(r for r in frame["table"] if r["vehicle_id"] == HUMAN)
+    assert row["driver"] == "human"
+    cav = next(c for c in frame["cars"] if c["id"] == 1)
+    assert cav["link"] == "up" and cav["horizon"]
 
 
 def test_penetration_is_the_sweeps_seeded_choice_written_for_every_process(

@@ -21,6 +21,7 @@ from cityspec.wire_auth import write_key
 from cityspec.wire_info import CALIBRATED, NANO_SEEN, encode_car_info
 from mainframe.config import load_config
 from mainframe.core import MainframeCore
+from mainframe.observe import HORIZON_POINTS, LiveFleet
 from mainframe.preflight import HUMAN_DETAIL, as_json, format_preflight, preflight
 
 from .conftest import SCENARIO
@@ -198,6 +199,14 @@ def test_status_rows_show_the_human_car_tracked_with_its_measured_speed(tmp_path
     assert h["speed_mps"] == pytest.approx(0.25, rel=0.02)
     assert rows[1]["driver"] == "cav" and rows[1]["link"] == "never"
     assert rows[1]["speed_mps"] is None  # never seen
+    # The desk draws no plan for it (it has none); the CAVs' horizons are drawn once running.
+    core.command(t, "arm")
+    core.command(t, "start")
+    core.tick(t + 0.02, 0)
+    views = {v.id: v for v in LiveFleet(core.cavs).views(t + 0.02, core, 2.0)}
+    assert views[HUMAN].horizon == [] and views[HUMAN].desired is None
+    assert views[HUMAN].link == "none" and views[HUMAN].mode == "tracked"
+    assert len(views[1].horizon) == HORIZON_POINTS
     gone = {r["vehicle_id"]: r for r in core.fleet_table(t + 1.0)}[HUMAN]
     assert (gone["mode"], gone["speed_mps"]) == ("untracked", None)
     assert gone["why"] == "stale: last pose 1.0 s ago"
