@@ -54,7 +54,8 @@ def plot_tracking(
     for ax in (ax1, ax2):
         ax.grid(alpha=0.3)
         ax.axhline(0.0, color="k", lw=0.5)
-    ax1.legend(title="route", loc="upper right", ncol=4, fontsize=8)
+    if seen:  # no CAV (every car human-driven): no tracking errors, no legend
+        ax1.legend(title="route", loc="upper right", ncol=4, fontsize=8)
     ax1.set_title(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
