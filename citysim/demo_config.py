@@ -168,7 +168,8 @@ def write_configs(
             {
                 "id": v.id,
                 "start": list(scenario.routes[v.route].pose_at(profiles[v.id].s0)),
-                **({"human": True, "s0": profiles[v.id].s0} if v.human else {}),
+                "s0": profiles[v.id].s0,
+                **({"human": True} if v.human else {}),
             }
             for v in scenario.vehicles
         ],

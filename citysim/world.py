@@ -13,7 +13,8 @@ It records the true motion to ``truth.csv``. The scenario's human-driven cars (`
 have no Nano and no pty: the world drives them with the driver model of ``udssc sim``
 (citysim.world_humans) and captures them like any other car.
 
-Run as ``python -m citysim.world SPEC.json``: SPEC names the scenario, the cars (id, start pose),
+Run as ``python -m citysim.world SPEC.json``: SPEC names the scenario, the cars (id, start pose,
+start position ``s0`` on the route, ``human`` for a human-driven one),
 the Vicon destination, the time scale and the output directory. It writes ``ptys.json``
 (vehicle id → device path, and the monotonic time of world t = 0) once the ptys exist, then
 serves until SIGTERM or SIGINT. ``truth.csv`` rows are stamped in world time.
@@ -97,12 +98,12 @@ class World:
         rng = random.Random(spec.get("seed", 0))
         self.ports: list[_Port] = []
         self.humans: HumanDrivers | None = None
-        human = {int(c["id"]): float(c["s0"]) for c in spec["cars"] if c.get("human")}
-        if human:
+        if any(c.get("human") for c in spec["cars"]):
             scenario = load_scenario(spec["scenario"])
+            s0 = {int(c["id"]): float(c["s0"]) for c in spec["cars"] if "s0" in c}
             self.humans = HumanDrivers(
                 scenario,
-                {v.id: human.get(v.id, 0.0) for v in scenario.vehicles},
+                {v.id: s0.get(v.id, v.s0) for v in scenario.vehicles},
                 int(spec.get("seed", 0)),
                 float(spec.get("duration", float("inf"))),
             )
