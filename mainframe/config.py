@@ -264,9 +264,9 @@ def load_config(
             if prof_dir is None:
                 raise c.fail(f"{w}.id", f"vehicle {vid} has no start position in the scenario")
             raise c.fail(f"{w}.id", f"no profile vehicle-{vid}.csv in {prof_dir}")
-        key: bytes | None = None
+        key: bytes | None = None  # a human car: nothing is sent to it or taken from it
         if human:
-            pass  # nothing is ever sent to it or accepted from it: no key
+            key = None
         elif node.get("key_file"):
             key = load_key(c.path(node["key_file"], f"{w}.key_file"))
         elif key_dir is not None:
