@@ -4,12 +4,12 @@ runtime failure (the listen port taken and the like), 2 usage or bad input."""
 from __future__ import annotations
 
 import argparse
-import asyncio
 import dataclasses
 import logging
 import signal
 import socket
 import sys
+import time
 from collections.abc import Sequence
 
 import structlog
@@ -63,6 +63,8 @@ class _Stderr:
         sys.stderr.flush()
 
 
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT)
+"""the signals that end the car's loop with a controlled stop"""
 LOG_LEVELS = {-1: logging.WARNING, 0: logging.INFO, 1: logging.DEBUG}
 """verbosity (-q, none, -v) → the least severe event logged"""
 
@@ -94,19 +96,20 @@ def resolve_mainframe(cfg: CavConfig) -> CavConfig:
     return dataclasses.replace(cfg, mainframe=Endpoint(str(info[0][4][0]), port))
 
 
-async def _main(cfg: CavConfig) -> int:
+def _run(cfg: CavConfig) -> int:
     cfg = resolve_mainframe(cfg)
     core, runlog = build(cfg)
     tb = from_env()  # real time unless a demo runs the city faster
-    runner = CavRunner(cfg, core, runlog, clock=tb.now, sleep=tb.sleep, clock_scale=tb.scale)
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        loop.add_signal_handler(sig, runner.request_stop)
+    clock = time.monotonic if tb.scale == 1.0 else tb.now  # read twice a step: no wrapper
+    runner = CavRunner(cfg, core, runlog, clock=clock, clock_scale=tb.scale)
+    # No event loop: the loop sleeps in time.sleep, and SIGTERM or SIGINT only asks it to stop
+    # (the step under way finishes, then BRAKE and the logs closed, exit 0).
+    old = {sig: signal.signal(sig, lambda *_: runner.request_stop()) for sig in STOP_SIGNALS}
     try:
-        return await runner.run()
+        return runner.run_blocking()
     finally:
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            loop.remove_signal_handler(sig)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -124,7 +127,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     _configure_logging(cliopts.verbosity(args))
     try:
         cfg = load_config(args.config)
-        return asyncio.run(_main(cfg))
+        return _run(cfg)
     except UdsscError as err:
         print(f"udssc-cav: error: {err}", file=sys.stderr)
         return cliopts.EXIT_USAGE

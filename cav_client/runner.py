@@ -221,9 +221,16 @@ class Datagrams:
             self.sock.close()
             raise
         self._anc = socket.CMSG_SPACE(_TIMESTAMPNS.size)
+        # Readiness from poll(0) rather than reading until EAGAIN: an empty recvmsg raises, and
+        # building that exception costs more than the poll on every step.
+        self._poller = select.poll()
+        self._poller.register(self.sock.fileno(), select.POLLIN)
 
     def receive(self, core: CavCore, now: float, trace: LatencyTrace | None = None) -> None:
         """Every datagram waiting, to ``core.packet`` (``now``: the runner clock, read now)."""
+        waiting = self._poller.poll
+        if not waiting(0):
+            return
         wall = time.time()
         sock = self.sock
         while True:
@@ -242,12 +249,14 @@ class Datagrams:
                         t = now - age
             if trace is None:
                 core.packet(data, t)
-                continue
-            est = core.estimator
-            before = est.t_meas
-            core.packet(data, t)
-            if est.t_meas != before:
-                trace.pose(est.x, est.y, t)
+            else:
+                est = core.estimator
+                before = est.t_meas
+                core.packet(data, t)
+                if est.t_meas != before:
+                    trace.pose(est.x, est.y, t)
+            if not waiting(0):
+                return
 
     def sendto(self, data: bytes, dest: tuple[str, int]) -> None:
         """Send, never blocking; an unreachable host or a full buffer loses the datagram."""
@@ -290,13 +299,46 @@ class CavRunner:
         """s, the worst lateness of a step against its deadline"""
         self.trace = LatencyTrace.from_env(core.vehicle_id)
         """the capture → DRIVE trace, when UDSSC_LATENCY_TRACE asks for it"""
+        # the loop's bookkeeping, set by _open
+        self._dest = (cfg.mainframe.host, cfg.mainframe.port)
+        self._wd_period = 1.0
+        self._next_wd = 0.0
+        self._deadline = 0.0
+        self._last_packet = core.last_packet
 
     def request_stop(self) -> None:
         """Ask the loop to end (the SIGTERM handler)."""
         self.stop.set()
 
     async def run(self) -> int:
-        """The 50 Hz loop; returns the exit code (0)."""
+        """The 50 Hz loop as a coroutine (tests run it beside fake peers); returns 0."""
+        transport = self._open()
+        try:
+            while not self.stop.is_set():
+                await self.sleep(self._cycle(transport))
+        finally:
+            self.notifier.notify("STOPPING=1")
+            self.shutdown(transport)
+        return 0
+
+    def run_blocking(self) -> int:
+        """The same loop without an event loop, sleeping in time.sleep between steps: the
+        process's own loop (udssc-cav), a third of the CPU of an asyncio loop at 50 Hz. A signal
+        handler that calls ``request_stop`` ends it within one period. Returns 0."""
+        transport = self._open()
+        sleep, scale, stop = time.sleep, self.clock_scale, self.stop
+        try:
+            while not stop.is_set():
+                delay = self._cycle(transport)
+                if delay > 0.0:
+                    sleep(delay / scale)
+        finally:
+            self.notifier.notify("STOPPING=1")
+            self.shutdown(transport)
+        return 0
+
+    def _open(self) -> Datagrams:
+        """The socket bound, the start logged, READY=1; the loop's bookkeeping reset."""
         host, port = self.cfg.listen.host, self.cfg.listen.port
         try:
             transport = Datagrams(host, port, self.clock_scale)
@@ -307,9 +349,9 @@ class CavRunner:
             log.warning("insecure", vehicle=self.core.vehicle_id,
                         detail="INSECURE: no key_file; trajectory packets are not "
                         "authenticated and anyone on the network can drive this car")  # fmt: skip
-        dest = (self.cfg.mainframe.host, self.cfg.mainframe.port)
-        wd_period = self.notifier.watchdog_interval_s or 1.0
-        next_wd = 0.0
+        self._dest = dest = (self.cfg.mainframe.host, self.cfg.mainframe.port)
+        self._wd_period = self.notifier.watchdog_interval_s or 1.0
+        self._next_wd = 0.0
         log.debug("config", file=str(self.cfg.file), mainframe=f"{dest[0]}:{dest[1]}",
                   listen=f"{self.cfg.listen.host}:{self.cfg.listen.port}",
                   serial=self.cfg.serial.url, baudrate=self.cfg.serial.baudrate,
@@ -317,56 +359,57 @@ class CavRunner:
         log.info("started", vehicle=self.core.vehicle_id, listen=self.cfg.listen.port,
                  serial=self.cfg.serial.url, log=str(self.runlog.path))  # fmt: skip
         self.notifier.notify("READY=1")
-        try:
-            deadline = self.clock()
-            last_packet = self.core.last_packet
-            while not self.stop.is_set():
-                now = self.clock()
-                transport.receive(self.core, now, self.trace)
-                self._service_serial(now)
-                out = self.core.step(now)
-                self.steps += 1
-                if self.link.is_open:
-                    self.link.write(out.serial)
-                    if self.trace is not None:
-                        self.trace.drive(out.serial)
-                if out.status is not None:
-                    # The mainframe host unreachable: keep driving, keep logging.
-                    transport.sendto(out.status, dest)
-                    info = self.core.car_info(now)
-                    if info is not None:
-                        transport.sendto(info, dest)
-                if out.log is not None:
-                    self.runlog.row(out.log, now)
-                for ch in out.changes:
-                    self.runlog.event(ch)
-                    log.info("state", t=round(ch.t, 3), old=ch.old, new=ch.new, why=ch.why,
-                             conditions=ch.conditions, error=self.core.error.name)  # fmt: skip
-                if out.reason is not None:
-                    self.runlog.event(out.reason)
-                    log.info("reason", t=round(out.reason.t, 3), state=out.reason.new,
-                             why=out.reason.why, conditions=out.reason.conditions)  # fmt: skip
-                if self.core.link_events:
-                    self._log_link_events()
-                if now >= next_wd:
-                    next_wd = now + wd_period
-                    self.notifier.notify("WATCHDOG=1")
-                deadline += PERIOD
-                if self.core.last_packet != last_packet:
-                    last_packet = self.core.last_packet
-                    deadline += phase_correction(deadline, last_packet)
-                delay = deadline - self.clock()
-                if delay < 0.0:
-                    self.core.overruns += 1
-                    self.late_max = max(self.late_max, -delay)
-                    if delay < -PERIOD:  # far behind: skip the lost ticks, keep the phase
-                        deadline += PERIOD * int(-delay / PERIOD)
-                    delay = 0.0
-                await self.sleep(delay)
-        finally:
-            self.notifier.notify("STOPPING=1")
-            self.shutdown(transport)
-        return 0
+        self._deadline = self.clock()
+        self._last_packet = self.core.last_packet
+        return transport
+
+    def _cycle(self, transport: Datagrams) -> float:
+        """One step: the datagrams and serial bytes that came, the control step, its outputs
+        written; returns s (runner clock, >= 0) to sleep until the next step's deadline."""
+        core = self.core
+        now = self.clock()
+        transport.receive(core, now, self.trace)
+        self._service_serial(now)
+        out = core.step(now)
+        self.steps += 1
+        if self.link.port is not None:
+            self.link.write(out.serial)
+            if self.trace is not None:
+                self.trace.drive(out.serial)
+        if out.status is not None:
+            # The mainframe host unreachable: keep driving, keep logging.
+            transport.sendto(out.status, self._dest)
+            info = core.car_info(now)
+            if info is not None:
+                transport.sendto(info, self._dest)
+        if out.log is not None:
+            self.runlog.row(out.log, now)
+        for ch in out.changes:
+            self.runlog.event(ch)
+            log.info("state", t=round(ch.t, 3), old=ch.old, new=ch.new, why=ch.why,
+                     conditions=ch.conditions, error=core.error.name)  # fmt: skip
+        if out.reason is not None:
+            self.runlog.event(out.reason)
+            log.info("reason", t=round(out.reason.t, 3), state=out.reason.new,
+                     why=out.reason.why, conditions=out.reason.conditions)  # fmt: skip
+        if core.link_events:
+            self._log_link_events()
+        if now >= self._next_wd:
+            self._next_wd = now + self._wd_period
+            self.notifier.notify("WATCHDOG=1")
+        deadline = self._deadline + PERIOD
+        if core.last_packet != self._last_packet:
+            self._last_packet = last_packet = core.last_packet
+            deadline += phase_correction(deadline, last_packet)
+        delay = deadline - self.clock()
+        if delay < 0.0:
+            core.overruns += 1
+            self.late_max = max(self.late_max, -delay)
+            if delay < -PERIOD:  # far behind: skip the lost ticks, keep the phase
+                deadline += PERIOD * int(-delay / PERIOD)
+            delay = 0.0
+        self._deadline = deadline
+        return delay
 
     def _log_link_events(self) -> None:
         """The Nano handshake's phase changes: in the events CSV and the journal."""
@@ -380,16 +423,7 @@ class CavRunner:
 
     def _service_serial(self, now: float) -> None:
         link = self.link
-        core = self.core
-        core.serial_port = link.url
-        was_missing = core.serial_missing
-        if link.maintain(now):
-            log.info("serial_open", url=link.url, opens=link.opens)
-            link.write(self.core.link_up(now))
-        core.serial_missing = link.missing and not link.is_open
-        if core.serial_missing and not was_missing:
-            log.warning("serial_missing", url=link.url, detail="the device does not exist")
-        if not link.is_open:
+        if link.port is None and not self._reopen(now):
             return
         data = link.poll()
         if data is None:
@@ -397,6 +431,21 @@ class CavRunner:
             self.core.link_down(now)
         elif data:
             self.core.serial_in(data, now)
+
+    def _reopen(self, now: float) -> bool:
+        """The port closed: try to open it when due; True when it is open now."""
+        link = self.link
+        core = self.core
+        core.serial_port = link.url
+        was_missing = core.serial_missing
+        if link.maintain(now):
+            log.info("serial_open", url=link.url, opens=link.opens)
+            link.write(self.core.link_up(now))
+        # Only maintain() changes these, and only while the port is closed.
+        core.serial_missing = link.missing and not link.is_open
+        if core.serial_missing and not was_missing:
+            log.warning("serial_missing", url=link.url, detail="the device does not exist")
+        return link.is_open
 
     def shutdown(self, transport: Datagrams | None = None) -> None:
         """Motor to zero (a BRAKE frame), logs flushed and closed, port and socket closed. A
