@@ -7,11 +7,12 @@ wire = COBS(inner) + 0x00. See docs/serial-protocol.md.
 from __future__ import annotations
 
 import binascii
+import dataclasses
 import struct
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from operator import attrgetter
-from typing import Any
+from typing import Any, cast
 
 from arduino_proto.messages import MESSAGE_TYPES, PROTO_VERSION, Message, field_names
 
@@ -37,14 +38,35 @@ class Frame:
     """the decoded message."""
 
 
+def _maker(cls: type[Any]) -> Callable[..., Any]:
+    """A function equal to ``cls(*values)`` for a frozen slots dataclass without
+    ``__post_init__``, that sets the slots through their descriptors: the generated ``__init__``
+    calls ``object.__setattr__`` per field, 2-3 times the cost, and a Pi decodes TELEMETRY at
+    100 Hz. Other classes get ``cls`` itself."""
+    names = tuple(f.name for f in dataclasses.fields(cls))
+    if hasattr(cls, "__post_init__") or not names or "__slots__" not in cls.__dict__:
+        return cast(Callable[..., Any], cls)
+    args = ", ".join(f"v{i}" for i in range(len(names)))
+    sets = "".join(f"    s{i}(o, v{i})\n" for i in range(len(names)))
+    env: dict[str, Any] = {f"s{i}": getattr(cls, n).__set__ for i, n in enumerate(names)}
+    env.update(new=object.__new__, cls=cls)
+    exec(f"def make({args}):\n    o = new(cls)\n{sets}    return o\n", env)
+    return cast(Callable[..., Any], env["make"])
+
+
+_new_frame: Callable[[int, Message], Frame]
+
+
 class _Kind:
     """Per-type codec tables, built once."""
 
-    __slots__ = ("cls", "full", "getter", "nfields", "payload", "size")
+    __slots__ = ("cls", "full", "getter", "make", "nfields", "payload", "size")
 
     def __init__(self, cls: type[Message]) -> None:
         names = field_names(cls)
         self.cls = cls
+        self.make = _maker(cls)
+        """cls(*values), quicker"""
         self.payload = struct.Struct(cls.FORMAT)
         self.full = struct.Struct("<BBH" + cls.FORMAT[1:])
         self.size = self.payload.size
@@ -52,6 +74,7 @@ class _Kind:
         self.getter: Callable[[Any], Any] | None = attrgetter(*names) if names else None
 
 
+_new_frame = _maker(Frame)
 _BY_CLASS: dict[type[Message], _Kind] = {cls: _Kind(cls) for cls in MESSAGE_TYPES}
 _BY_TYPE: dict[int, _Kind] = {kind.cls.TYPE: kind for kind in _BY_CLASS.values()}
 PAYLOAD_SIZE: dict[int, int] = {t: k.size for t, k in _BY_TYPE.items()}
@@ -159,7 +182,7 @@ def decode_inner(inner: bytes, accept: Iterable[int] | None = None) -> Frame | s
         return "type"
     if n - MIN_INNER != kind.size:
         return "length"
-    return Frame(seq, kind.cls(*kind.payload.unpack_from(inner, HEADER_SIZE)))
+    return _new_frame(seq, kind.make(*kind.payload.unpack_from(inner, HEADER_SIZE)))
 
 
 class FrameDecoder:
