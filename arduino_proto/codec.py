@@ -107,9 +107,8 @@ def cobs_decode(data: bytes) -> bytes | None:
         out = bytearray(data)
         i = data[0]
         while i < n:
-            code = data[i]
             out[i] = 0
-            i += code
+            i += data[i]
         return bytes(out[1:]) if i == n else None
     out = bytearray()
     i = 0

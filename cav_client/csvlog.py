@@ -1,5 +1,6 @@
 """The per-run CSV logs: 20 Hz tracking rows and the state changes, flushed at least once a
-second so a kill loses at most one second."""
+second so a kill loses at most one second. Rows are kept as records and formatted at each flush,
+all together: one formatting pass every half second costs a Pi less than ten cold ones."""
 
 from __future__ import annotations
 
@@ -31,6 +32,7 @@ class RunLog:
         """the state-change log"""
         self._rows: TextIO | None = self.path.open("w", buffering=65536)
         self._events: TextIO | None = self.events_path.open("w", buffering=8192)
+        self._pending: list[LogRow] = []  # rows not yet formatted (at most FLUSH_PERIOD)
         self._rows.write(",".join(LOG_HEADER) + "\n")
         self._events.write(EVENT_HEADER)
         self._last_flush = time.monotonic()
@@ -45,7 +47,7 @@ class RunLog:
         """Append a tracking row; flushes when the last flush is FLUSH_PERIOD old."""
         if self._rows is None:
             return
-        self._rows.write(format_row(row))
+        self._pending.append(row)
         if now - self._last_flush >= FLUSH_PERIOD:
             self.flush(now)
 
@@ -60,6 +62,10 @@ class RunLog:
 
     def flush(self, now: float | None = None) -> None:
         """Push both files to the OS."""
+        if self._pending:
+            rows, self._pending = self._pending, []
+            if self._rows is not None:
+                self._rows.writelines(map(format_row, rows))
         for fh in (self._rows, self._events):
             if fh is not None:
                 fh.flush()
@@ -67,8 +73,8 @@ class RunLog:
 
     def close(self) -> None:
         """Flush and close both files."""
+        self.flush()
         for fh in (self._rows, self._events):
             if fh is not None:
-                fh.flush()
                 fh.close()
         self._rows = self._events = None

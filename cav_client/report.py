@@ -76,8 +76,7 @@ _ROW_FORMAT = ",".join(_FORMATS.get(n, "{:.5f}") for n in LOG_HEADER) + "\n"
 
 def format_row(row: LogRow) -> str:
     """The CSV line of ``row`` (with its newline)."""
-    # Not dataclasses.astuple: it deep-copies every field, a real cost at 20 Hz on a Pi.
-    return _ROW_FORMAT.format(*[getattr(row, name) for name in LOG_HEADER])
+    return _ROW_FORMAT.format(*row)  # a NamedTuple: its fields in LOG_HEADER order
 
 
 @dataclass(frozen=True)
