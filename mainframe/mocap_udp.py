@@ -46,6 +46,11 @@ class MocapBody:
     """True when the capture system did not see it in this frame"""
 
 
+DRAIN_MAX = 256
+"""datagrams read per socket by one ``drain`` (seconds of a backlog are left to the loop)"""
+DATAGRAM_MAX = 65535
+"""bytes, the longest datagram read by ``drain``"""
+
 Decoded = tuple[int, list[MocapBody]]
 """(frame number, bodies), or None for a datagram that does not decode (counted by the decoder)"""
 
@@ -94,6 +99,7 @@ class MocapUdpSource(abc.ABC):
         self._sink: PoseSink | None = None
         self._clock: Clock | None = None
         self._transports: list[asyncio.DatagramTransport] = []
+        self._socks: list[socket.socket] = []  # the transports' sockets, read by ``drain``
 
     @abc.abstractmethod
     def decode(self, data: bytes) -> Decoded | None:
@@ -112,6 +118,7 @@ class MocapUdpSource(abc.ABC):
                 sock = self._socket(host, port0 + k if port0 else 0)
                 tr, _ = await loop.create_datagram_endpoint(lambda: _Protocol(self), sock=sock)
                 self._transports.append(tr)
+                self._socks.append(sock)
         except UdsscError:
             await self.close()
             raise
@@ -169,6 +176,24 @@ class MocapUdpSource(abc.ABC):
         assert self._clock is not None
         self.receive(data, addr, self._clock())
 
+    def drain(self) -> int:
+        """Read every datagram already waiting, now, rather than when the event loop next gets
+        to it: the mainframe calls this right before a tick, so the tick sends the newest
+        captured pose (a loop that wakes a task for its tick serves the sockets only after the
+        task has run). Returns the datagrams read; at most DRAIN_MAX per socket."""
+        n = 0
+        for sock in self._socks:
+            for _ in range(DRAIN_MAX):
+                try:
+                    data, addr = sock.recvfrom(DATAGRAM_MAX)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:  # closed under us, or an ICMP error: the loop's reader reports it
+                    break
+                n += 1
+                self.feed(data, addr)
+        return n
+
     def receive(self, data: bytes, addr: tuple[str | Any, int], now: float) -> None:
         """One datagram from ``addr`` that arrived at ``now`` (s, monotonic)."""
         assert self._sink is not None
@@ -208,6 +233,7 @@ class MocapUdpSource(abc.ABC):
                 self._sink(stamp, vid, x, y, th)
 
     async def close(self) -> None:
+        self._socks = []
         for tr in self._transports:
             tr.close()
         if self._transports:

@@ -286,6 +286,9 @@ class MainframeDaemon:
         next_wd = base
         next_flush = base + 1.0
         next_report = base + 10.0
+        # Motion capture read right before each tick (mainframe.mocap_udp: the loop would serve
+        # it only after the tick), so a tick sends the newest pose there is.
+        drain = getattr(self.pose_source, "drain", None)
         while True:
             k += 1
             deadline = base + k * period
@@ -314,6 +317,8 @@ class MainframeDaemon:
                 res = self.core.command(deadline, "stop")
                 log.info("shutdown", state=res.state, stop_burst=self.cfg.stop_burst)
                 stop_ticks_left = self.cfg.stop_burst
+            if drain is not None:
+                drain()
             out = self.core.tick(deadline, self.wall_us())
             self._send(out, log)
             self.observers.on_tick(deadline, self.core.experiment_time(deadline), out)

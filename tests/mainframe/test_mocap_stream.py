@@ -241,3 +241,31 @@ def test_blocks_round_trip(n: int, block: int, frame: int, xs: list[float]) -> N
     assert [(o[0], o[1], o[3]) for _, objs_ in got for o in objs_] == [
         (name, x, rz) for name, x, _y, _z, _rx, _ry, rz in objs
     ]
+
+
+async def test_drain_reads_what_waits_without_the_event_loop() -> None:
+    """A tick calls drain() right before it builds its packets: the frames already in the
+    socket reach the sink then, in order, before the event loop has run at all."""
+    base = consecutive_free_ports(2)
+    src = ViconUdpSource(("127.0.0.1", base), {"cav01": 1, "cav02": 2}, ports=2)
+    sink = Sink()
+    await src.start(sink, time.monotonic)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        assert src.drain() == 0  # nothing waiting: returns at once
+        for k in range(3):
+            for i, g in enumerate(encode_vicon_per_port(200 + k, cars(3)[1:], 256)):
+                tx.sendto(g, ("127.0.0.1", base + i))
+        time.sleep(0.05)  # delivered to the sockets; the loop has not run since
+        assert sink.got == []
+        assert src.drain() == 6
+        assert [g[1] for g in sink.got] == [1, 1, 1, 2, 2, 2]  # socket by socket, in order
+        assert src.stats()["frames"] == 6 and src.stats()["frame_gaps"] == 0
+        assert [g[2] for g in sink.got] == pytest.approx([1.001] * 3 + [1.002] * 3)  # m
+        assert src.drain() == 0
+        await asyncio.sleep(0.02)  # the loop's own reader finds nothing left to deliver
+        assert len(sink.got) == 6
+    finally:
+        tx.close()
+        await src.close()
+    assert src.drain() == 0  # closed: nothing to read, no error
