@@ -74,7 +74,7 @@ raise SystemExit(main(sys.argv[1:-1]))
 
 
 FLOOR_CODE = """
-import asyncio, os, socket, sys, time
+import asyncio, os, select, socket, sys, time
 seconds = float(sys.argv[1])
 async def loop():
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -101,23 +101,43 @@ async def loop():
     t = os.times()
     return t.user - t0.user + t.system - t0.system
 a = asyncio.run(loop())
-t0 = os.times()
-d = time.monotonic()
-end = d + seconds
-while d < end:
-    d += 0.02
-    time.sleep(max(0.0, d - time.monotonic()))
-t = os.times()
-print(100 * a / seconds, 100 * (t.user - t0.user + t.system - t0.system) / seconds)
+def blocking(work):
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.setblocking(False)
+    s.bind(("127.0.0.1", 0))
+    p = select.poll()
+    p.register(s.fileno(), select.POLLIN)
+    m, sl = os.openpty()
+    os.set_blocking(sl, False)
+    t0 = os.times()
+    d = time.monotonic()
+    end = d + seconds
+    while d < end:
+        if work:
+            p.poll(0)
+            try:
+                os.read(sl, 4096)
+            except BlockingIOError:
+                pass
+            os.write(sl, bytes(12))
+            os.read(m, 100)
+        d += 0.02
+        time.sleep(max(0.0, d - time.monotonic()))
+    t = os.times()
+    return t.user - t0.user + t.system - t0.system
+b = blocking(True)
+c = blocking(False)
+print(100 * a / seconds, 100 * b / seconds, 100 * c / seconds)
 """
 
 
-def floor(seconds: float) -> tuple[float, float]:
-    """CPU % of an asyncio 50 Hz loop doing only the client's syscalls, and of a bare
-    time.sleep 50 Hz loop: what any Python process waking at 50 Hz costs on this machine."""
+def floor(seconds: float) -> tuple[float, float, float]:
+    """CPU % of a 50 Hz loop doing only the client's syscalls, on asyncio and blocking in
+    time.sleep (as the client does), and of a bare time.sleep 50 Hz loop: what any Python process
+    waking at 50 Hz costs on this machine."""
     out = subprocess.run([sys.executable, "-c", FLOOR_CODE, str(seconds)], capture_output=True,
                          text=True, check=True).stdout.split()  # fmt: skip
-    return float(out[0]), float(out[1])
+    return float(out[0]), float(out[1]), float(out[2])
 
 
 def load() -> str:
@@ -356,8 +376,9 @@ PARTS = (
     ("Nano frames: codec", ("arduino_proto/codec",)),
     ("CSV log", ("cav_client/csvlog", "cav_client/report")),
     ("journal logging", ("structlog", "logging/", "json/")),
-    ("event loop, timers, sockets", ("asyncio/", "selectors", "socket", "select.epoll",
-     "heapq", "_asyncio", "sendto", "cityspec/timebase", "cityspec/sdnotify")),
+    ("sleep, wakeups, sockets", ("asyncio/", "selectors", "socket", "select.epoll",
+     "select.poll", "time.sleep", "heapq", "_asyncio", "sendto", "cityspec/timebase",
+     "cityspec/sdnotify")),
     ("runner loop", ("cav_client/runner",)),
 )  # fmt: skip
 
@@ -394,8 +415,9 @@ def main() -> None:
     emu = one_car("emu", args.window)
     print_cpu(f"\none car alone, Nano emu:// inside the client ({load()}):", emu)
     fl = floor(args.window)
-    print(f"  floor ({load()}): an asyncio 50 Hz loop doing only the client's syscalls"
-          f" {fl[0]:.2f} %, a bare time.sleep 50 Hz loop {fl[1]:.2f} % of a core")  # fmt: skip
+    print(f"  floor ({load()}): a 50 Hz loop doing only the client's syscalls {fl[0]:.2f} %"
+          f" on asyncio, {fl[1]:.2f} % blocking in time.sleep; a bare time.sleep 50 Hz loop"
+          f" {fl[2]:.2f} % of a core")  # fmt: skip
     for label, res in (("pty", pty), ("emu://", emu)):
         s = res["stopped"]
         print(f"  client ({label}): {s.get('steps')} steps, {s.get('overruns')} overruns,"
@@ -419,6 +441,8 @@ def main() -> None:
             r, q = pty[phase]["cav"], slow[phase]["cav"]
             print(f"  {phase:<9} {r[0]:>10.2f} {r[0] * 200:>8.0f} {q[0]:>13.2f} {r[1]:>9.0f}"
                   f" {q[1]:>12.0f} {10 * r[0]:>23.1f}")  # fmt: skip
+        print(f"  tracking client: {pty['tracking']['cav'][0]:.2f} % of a core raw,"
+              f" {slow['tracking']['cav'][0]:.2f} % slowed (goal <= 1 % raw)")  # fmt: skip
         r = pty["stopped"]
         print(f"  steps {r.get('steps')} raw / {s.get('steps')} slowed; overruns"
               f" {r.get('overruns')} raw / {s.get('overruns')} slowed; worst step lateness"
