@@ -1,5 +1,7 @@
-"""The thin asyncio runner around CavCore: the UDP socket, the Nano's serial port (polled, never
+"""The thin runner around CavCore: the UDP socket, the Nano's serial port (polled, never
 blocking, reopened after a USB unplug), the 50 Hz loop on absolute deadlines, the logs, sd_notify.
+The loop runs blocking in the udssc-cav process (``run_blocking``) or as a coroutine beside other
+tasks (``run``, the tests); both run the same step.
 
 The process wakes once per 20 ms step and does all its I/O then: the datagrams that arrived
 since the last step are read from the socket with the kernel's receive time (so each keeps the
@@ -323,8 +325,10 @@ class CavRunner:
 
     def run_blocking(self) -> int:
         """The same loop without an event loop, sleeping in time.sleep between steps: the
-        process's own loop (udssc-cav), a third of the CPU of an asyncio loop at 50 Hz. A signal
-        handler that calls ``request_stop`` ends it within one period. Returns 0."""
+        process's own loop (udssc-cav); an asyncio loop making the same system calls at 50 Hz
+        costs nearly twice the CPU (bench_realtime's floor). It sleeps ``delay / clock_scale``
+        real seconds (``sleep`` is not used). A signal handler that calls ``request_stop`` ends
+        it within one period. Returns 0."""
         transport = self._open()
         sleep, scale, stop = time.sleep, self.clock_scale, self.stop
         try:
