@@ -194,12 +194,8 @@ class Traffic:
         sig = self.signals[entry]
         if sig is None or t is None:
             return True
-        route = self.map.route_ids[self.map.entries[entry].route]
-        if route not in sig.green:
-            return True
-        a, b = sig.green[route]
-        x = t % sig.cycle_s
-        return a <= x < b if a <= b else (x >= a or x < b)
+        # a route the signal gives no window is red there (docs/scenario.md), as in SUMO
+        return sig.is_green(self.map.route_ids[self.map.entries[entry].route], t)
 
     def accelerations(
         self, s: np.ndarray, v: np.ndarray, t: float | None, rows: Sequence[int]

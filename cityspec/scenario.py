@@ -85,8 +85,14 @@ class Signal:
 
     cycle_s: float
     """s, cycle length"""
-    green: dict[str, tuple[float, float]]
-    """route id → (start, end) s of its green window within the cycle"""
+    green: dict[str, tuple[tuple[float, float], ...]]
+    """route id → its green windows, (start, end) s within the cycle in order of start; start >
+    end wraps through the cycle end. A route with no window is red."""
+
+    def is_green(self, route: str, t: float) -> bool:
+        """True while ``route`` has green at time ``t`` (s, any origin: taken modulo the cycle)."""
+        x = t % self.cycle_s
+        return any(a <= x < b if a < b else (x >= a or x < b) for a, b in self.green.get(route, ()))
 
 
 @dataclass(frozen=True)
@@ -444,19 +450,12 @@ def _zone(
         gm = sm["green"]
         if not isinstance(gm, dict) or not gm:
             raise r.fail(f"{where}.signal.green", "expected a mapping route → [start_s, end_s]")
-        green: dict[str, tuple[float, float]] = {}
-        for rid, window in gm.items():
+        green: dict[str, tuple[tuple[float, float], ...]] = {}
+        for rid, node in gm.items():
             gw = f"{where}.signal.green.{rid}"
             if str(rid) not in {c.route for c in crossings}:
                 raise r.fail(gw, f"route {rid!r} does not cross zone {zid}")
-            a, b = r.point(window, gw)
-            if not (0.0 <= a <= cycle and 0.0 <= b <= cycle) or a == b:
-                raise r.fail(
-                    gw,
-                    f"need start != end, both in [0, cycle_s ({cycle:g})], got [{a:g}, {b:g}] "
-                    "(one window per route; start > end wraps through the cycle end)",
-                )
-            green[str(rid)] = (a, b)
+            green[str(rid)] = _green_windows(r, node, gw, cycle)
         _check_greens(r, f"{where}.signal.green", green, cycle)
         signal = Signal(cycle, green)
     priority: tuple[str, ...] = ()
@@ -474,22 +473,67 @@ def _zone(
     return ConflictZone(zid, ztype, length, control, tuple(crossings), signal, priority)
 
 
+def _green_windows(
+    r: _Reader, node: Any, where: str, cycle: float
+) -> tuple[tuple[float, float], ...]:
+    """One window ``[start, end]`` or a list of them; each in the cycle, start != end, and the
+    windows of one route apart from each other (touching is allowed)."""
+    many = isinstance(node, list) and any(isinstance(x, list) for x in node)
+    items = [(x, f"{where}[{j}]") for j, x in enumerate(node)] if many else [(node, where)]
+    out: list[tuple[float, float]] = []
+    for window, ww in items:
+        if not isinstance(window, list) or len(window) != 2:
+            raise r.fail(ww, f"expected [start_s, end_s] or a list of them, got {window!r}")
+        a, b = r.point(window, ww)
+        if not (0.0 <= a <= cycle and 0.0 <= b <= cycle) or a == b:
+            raise r.fail(
+                ww,
+                f"need start != end, both in [0, cycle_s ({cycle:g})], got [{a:g}, {b:g}] "
+                "(start > end wraps through the cycle end)",
+            )
+        out.append((a, b))
+    out.sort()
+    for i, wa in enumerate(out):
+        for wb in out[i + 1 :]:
+            hit = _spans_meet(wa, wb, cycle)
+            if hit is not None:
+                raise r.fail(
+                    where,
+                    f"windows [{wa[0]:g}, {wa[1]:g}] and [{wb[0]:g}, {wb[1]:g}] overlap from "
+                    f"{hit[0]:g} to {hit[1]:g} s",
+                )
+    return tuple(out)
+
+
 def _green_spans(a: float, b: float, cycle: float) -> list[tuple[float, float]]:
     return [(a, b)] if a < b else [(a, cycle), (0.0, b)]
 
 
-def _check_greens(r: _Reader, where: str, green: dict[str, tuple[float, float]], cycle: float):  # type: ignore[no-untyped-def]
+def _spans_meet(
+    wa: tuple[float, float], wb: tuple[float, float], cycle: float
+) -> tuple[float, float] | None:
+    """(from, to) s where two windows are both green, or None."""
+    for x0, x1 in _green_spans(*wa, cycle):
+        for y0, y1 in _green_spans(*wb, cycle):
+            if x0 < y1 and y0 < x1:
+                return max(x0, y0), min(x1, y1)
+    return None
+
+
+def _check_greens(
+    r: _Reader, where: str, green: dict[str, tuple[tuple[float, float], ...]], cycle: float
+) -> None:
     """Two routes of one intersection may never be green at once."""
     items = list(green.items())
-    for i, (ra, (a0, a1)) in enumerate(items):
-        for rb, (b0, b1) in items[i + 1 :]:
-            for x0, x1 in _green_spans(a0, a1, cycle):
-                for y0, y1 in _green_spans(b0, b1, cycle):
-                    if x0 < y1 and y0 < x1:
+    for i, (ra, wins_a) in enumerate(items):
+        for rb, wins_b in items[i + 1 :]:
+            for wa in wins_a:
+                for wb in wins_b:
+                    hit = _spans_meet(wa, wb, cycle)
+                    if hit is not None:
                         raise r.fail(
                             where,
-                            f"routes {ra} and {rb} are both green from {max(x0, y0):g} to "
-                            f"{min(x1, y1):g} s",
+                            f"routes {ra} and {rb} are both green from {hit[0]:g} to {hit[1]:g} s",
                         )
 
 

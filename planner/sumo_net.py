@@ -119,12 +119,14 @@ def signal_phases(
     cyc = signal.cycle_s
     marks = {0.0, cyc}
     windows: dict[str, list[tuple[float, float, float]]] = {}
-    for rid, (a, b) in signal.green.items():
-        span = (b - a) % cyc or cyc
-        y = min(yellow, span / 3)
-        windows[rid] = [(a % cyc, span, y)]
-        for m in (a, a + span - y, a + span):
-            marks.add(m % cyc)
+    for rid, greens in signal.green.items():
+        windows[rid] = []
+        for a, b in greens:
+            span = (b - a) % cyc or cyc
+            y = min(yellow, span / 3)
+            windows[rid].append((a % cyc, span, y))
+            for m in (a, a + span - y, a + span):
+                marks.add(m % cyc)
     pts = sorted(marks)
 
     def state_at(t: float) -> str:

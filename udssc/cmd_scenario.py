@@ -100,7 +100,9 @@ def summary(sc: Scenario) -> str:
         )
         sig = "-"
         if z.signal:
-            windows = ", ".join(f"{r} {a:g}-{b:g}" for r, (a, b) in z.signal.green.items())
+            windows = ", ".join(
+                f"{r} {a:g}-{b:g}" for r, ws in z.signal.green.items() for a, b in ws
+            )
             sig = f"{z.signal.cycle_s:g} s: {windows}"
         zone_rows.append([z.id, z.type, z.length, z.control_length, sig, cross])
     veh_rows = [

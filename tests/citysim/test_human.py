@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import yaml
 
 from citysim.freeflow import free_flow_profiles
 from citysim.human import DriverModel, Traffic, draw_driver, idm_accel
@@ -18,9 +19,10 @@ from citysim.summary import build_summary, collision_kind
 from citysim.sweep import with_drivers
 from citysim.sweep_spec import load_sweep
 from cityspec.errors import UdsscError
-from cityspec.scenario import Scenario, load_scenario
+from cityspec.scenario import Scenario, load_scenario, parse_scenario
 
 MERGE = Path(__file__).parents[1] / "planner" / "data" / "merge.yaml"
+TWO_LOOPS = Path(__file__).parents[1] / "cityspec" / "data" / "two_loops.yaml"
 
 
 def human_merge(tmp: Path, ids: tuple[int, ...]) -> Path:
@@ -79,6 +81,24 @@ def test_a_minor_road_driver_stops_where_its_body_clears_the_merge() -> None:
     assert tr.minor == [False, True] and tr.rivals == [[1], [0]]
     # the arcs into the merge converge: stopping 2 cm before the zone would touch the other road
     assert tr.clear[1] > 0.3
+
+
+def test_drivers_see_every_green_window_of_their_route() -> None:
+    tree = yaml.safe_load((TWO_LOOPS).read_text())
+    tree["conflict_zones"][0]["signal"]["green"] = {"a": [[18, 3], [8, 12]], "b": [[4, 7]]}
+    sc = parse_scenario(tree, "<two windows>")
+    tr = Traffic(sc, [v.route for v in sc.vehicles], {}, DriverModel())
+    at = {(sc.zones[tr.map.entries[p].zone].id, tr.map.route_ids[tr.map.entries[p].route]): p
+          for p in range(len(tr.map.entries))}  # fmt: skip
+    ta, tb = at[("x1", "a")], at[("x1", "b")]
+    times = (19.0, 22.0, 24.5, 9.0, 13.0, 5.0, 45.0)  # cycle 20 s
+    assert [tr.green(ta, t) for t in times] == [True, True, False, True, False, False, False]
+    assert [tr.green(tb, t) for t in times] == [False, False, True, False, False, True, True]
+    assert tr.green(at[("x2", "a")], 13.0) and tr.green(ta, None)  # x2 has no signal; standing
+    del tree["conflict_zones"][0]["signal"]["green"]["b"]  # b has no window: always red
+    tr = Traffic(parse_scenario(tree, "<no window>"), [v.route for v in sc.vehicles], {},
+                 DriverModel())  # fmt: skip
+    assert not any(tr.green(tb, t) for t in np.arange(0.0, 20.0, 0.5))
 
 
 @pytest.fixture(scope="module")

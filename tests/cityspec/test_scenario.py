@@ -39,7 +39,7 @@ def test_fixture_loads_with_units_and_zones() -> None:
     assert sc.routes["a"].length == pytest.approx(4.0 + math.pi)
     assert [z.id for z in sc.zones] == ["x1", "x2"]
     x1 = sc.zones[0]
-    assert x1.signal is not None and x1.signal.green["b"] == (10.0, 19.0)
+    assert x1.signal is not None and x1.signal.green["b"] == ((10.0, 19.0),)
     assert x1.crossing("a") is not None and x1.crossing("a").control_length == 0.6  # type: ignore[union-attr]
     # The declared crossing really is where the two roads meet.
     ca, cb = (sc.routes[c.route].pose_at(c.s + c.length / 2) for c in x1.crossings)
@@ -184,10 +184,50 @@ def test_green_window_may_wrap_but_never_overlap(tree: dict[str, Any], tmp_path:
     path = tmp_path / "wrap.yaml"
     path.write_text(yaml.safe_dump(tree))
     x1 = load_scenario(path).zones[0]
-    assert x1.signal is not None and x1.signal.green["a"] == (19.5, 9.0)
+    assert x1.signal is not None and x1.signal.green["a"] == ((19.5, 9.0),)
     tree["conflict_zones"][0]["signal"]["green"]["a"] = [18, 9]
     msg = error_of(tree, tmp_path)
     assert "conflict_zones[0].signal.green: routes a and b are both green from 18 to 19 s" in msg
+
+
+def test_several_green_windows_per_route(tree: dict[str, Any], tmp_path: Path) -> None:
+    sig = tree["conflict_zones"][0]["signal"]  # cycle 20 s; a [0, 9], b [10, 19]
+    sig["green"] = {"a": [[0, 4], [10, 14]], "b": [[15, 19], [5, 9]]}
+    path = tmp_path / "two.yaml"
+    path.write_text(yaml.safe_dump(tree))
+    x1 = load_scenario(path).zones[0]
+    assert x1.signal is not None
+    assert x1.signal.green == {"a": ((0.0, 4.0), (10.0, 14.0)), "b": ((5.0, 9.0), (15.0, 19.0))}
+    # green at [start, end): checked through the cycle, at any time origin
+    for t, a, b in ((0, True, False), (3.99, True, False), (4, False, False), (5, False, True),
+                    (12, True, False), (14.5, False, False), (18, False, True), (40.5, True, False),
+                    (-7.5, True, False)):  # fmt: skip
+        assert (x1.signal.is_green("a", t), x1.signal.is_green("b", t)) == (a, b), t
+    assert not x1.signal.is_green("c", 1.0)  # a route with no window is red
+    sig["green"] = {"a": [[18, 2], [10, 14]], "b": [[3, 9]]}  # one window wraps
+    path.write_text(yaml.safe_dump(tree))
+    x1 = load_scenario(path).zones[0]
+    assert x1.signal is not None and x1.signal.green["a"] == ((10.0, 14.0), (18.0, 2.0))
+    assert [x1.signal.is_green("a", t) for t in (19.0, 1.0, 2.0, 11.0, 15.0)] == [
+        True, True, False, True, False]  # fmt: skip
+
+
+def test_green_windows_checked_per_window(tree: dict[str, Any], tmp_path: Path) -> None:
+    green = tree["conflict_zones"][0]["signal"]["green"]
+    green["a"] = [[0, 4], [6, 25]]
+    msg = error_of(tree, tmp_path)
+    assert "signal.green.a[1]: need start != end, both in [0, cycle_s (20)], got [6, 25]" in msg
+    green["a"] = [[0, 4], [3, 6]]
+    msg = error_of(tree, tmp_path)
+    assert "signal.green.a: windows [0, 4] and [3, 6] overlap from 3 to 4 s" in msg
+    green["a"] = [[19, 2], [1, 5]]  # the wrapping window overlaps the next one
+    assert "windows [1, 5] and [19, 2] overlap from 1 to 2 s" in error_of(tree, tmp_path)
+    green["a"] = [[0, 4], [11, 13]]  # b is green [10, 19]
+    msg = error_of(tree, tmp_path)
+    assert "conflict_zones[0].signal.green: routes a and b are both green from 11 to 13 s" in msg
+    green["a"] = [[0, 4], 7]
+    msg = error_of(tree, tmp_path)
+    assert "signal.green.a[1]: expected [start_s, end_s] or a list of them, got 7" in msg
 
 
 def test_priority_lists_every_route_once(tree: dict[str, Any], tmp_path: Path) -> None:

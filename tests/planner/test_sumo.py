@@ -15,10 +15,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from cityspec.errors import UdsscError
 from cityspec.profiles import load_profiles
-from cityspec.scenario import load_scenario
+from cityspec.scenario import load_scenario, parse_scenario
 from planner.metrics import count_stops, figures, loop_time
 from planner.network import build_network
 from planner.run import plan
@@ -99,6 +100,35 @@ def test_static_signal_from_the_scenario(tmp_path: Path) -> None:
         t += dur
     junction = next(j for j in root.iter("junction") if j.get("id") == tl.get("id"))
     assert junction.get("type") == "traffic_light"
+
+
+def test_several_green_windows_in_the_static_program(tmp_path: Path) -> None:
+    tree = yaml.safe_load((DATA / "two_loops.yaml").read_text())
+    # cycle 20 s; a green twice, b twice, one of b's windows wrapping through the cycle end
+    green = {"a": [[1, 7], [10, 14]], "b": [[15, 0], [7, 10]]}
+    tree["conflict_zones"][0]["signal"]["green"] = green
+    sc = parse_scenario(tree, "<two windows>")
+    sig = sc.zones[0].signal
+    assert sig is not None
+    root = _net_xml(sc, "baseline", tmp_path)
+    (tl,) = list(root.iter("tlLogic"))
+    phases = [(float(p.get("duration")), p.get("state")) for p in tl.iter("phase")]  # type: ignore[arg-type]
+    assert sum(d for d, _ in phases) == pytest.approx(20.0)
+    net = build_network(sc)
+    links = [c for c in connections(net) if net.edges[c.from_edge].to_node == tl.get("id")]
+    idx = {c.routes[0]: i for i, c in enumerate(links)}
+    # amber: the last min(3 s, a third) of each window
+    want = {"a": [(1, 5, 7), (10, 12.6667, 14)], "b": [(15, 18, 20), (7, 9, 10)]}
+    t = 0.0
+    for dur, state in phases:
+        mid = t + dur / 2
+        for rid, wins in want.items():
+            ch = "r"
+            for a, y, b in wins:
+                ch = "G" if a < mid < y else "y" if y < mid < b else ch
+            assert state[idx[rid]] == ch, (rid, mid, state)
+            assert (ch != "r") == sig.is_green(rid, mid)
+        t += dur
 
 
 def test_merge_priorities_and_optimal_junctions(tmp_path: Path) -> None:

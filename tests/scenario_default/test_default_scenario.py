@@ -106,8 +106,8 @@ def test_five_zones_by_type_with_1_8_m_control_zones(sc: Scenario) -> None:
     (inter,) = (z for z in sc.zones if z.type == "intersection")
     assert inter.signal is not None
     assert set(inter.signal.green) == {c.route for c in inter.crossings}
-    windows = sorted(inter.signal.green.values())
-    assert windows[0][1] <= windows[1][0]  # phases never overlap
+    windows = sorted(w for ws in inter.signal.green.values() for w in ws)
+    assert len(windows) == 2 and windows[0][1] <= windows[1][0]  # phases never overlap
 
 
 def test_control_zones_do_not_overlap_other_zones(sc: Scenario) -> None:
