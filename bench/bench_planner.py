@@ -5,15 +5,22 @@ generated 10 x 10 grid city (63 m x 63 m testbed floor, 400 signalized intersect
 
 Quality, on the default city, each map in scenarios/ and the grid: limit violations by kind and
 collisions of the plan (both modes) and of a closed-loop `udssc sim` of the optimal profiles
-(60 s; not for the grid's 1,000 cars), the mean ego loop time per route in both modes (goal:
-optimal no more than 2 % worse on any route) and the mean reduction per map (goal >= 25 % on the
-default city).
+(60 s), the mean ego loop time per route in both modes (goal: optimal no more than 2 % worse on
+any route) and the mean reduction per map (goal >= 25 % on the default city).
 
-Run with `make bench` or `.venv/bin/python bench/bench_planner.py [--quick]` (--quick: no grid).
+The grid's `udssc sim` (1,000 cars, 60 s) takes 15-20 min of CPU and about 3 GiB, so it runs
+only with --grid-sim: the same figures, the ego cars' time per km in the sim against both plans
+over the same 60 s, and its CPU time and peak memory.
+
+Run with `make bench` or `.venv/bin/python bench/bench_planner.py [--quick] [--grid-sim]`
+(--quick: no grid).
 """
 
 from __future__ import annotations
 
+import json
+import resource
+import subprocess
 import sys
 import tempfile
 import time
@@ -26,10 +33,11 @@ from citysim.lockstep import SimOptions, run_lockstep  # noqa: E402
 from citysim.summary import build_summary  # noqa: E402
 from cityspec.profiles import load_profiles  # noqa: E402
 from cityspec.scenario import Scenario, load_scenario  # noqa: E402
-from planner.grid import grid_scenario  # noqa: E402
+from planner.grid import grid_scenario, grid_yaml  # noqa: E402
 from planner.run import plan  # noqa: E402
 
 SIM_S = 60.0  # s of closed loop per map
+GRID_SIM_S = 60.0  # s of closed loop on the grid (--grid-sim)
 MAPS = ["udssc", "single_intersection", "corridor", "ring_ramps"]
 
 
@@ -97,6 +105,42 @@ def quality(name: str, sc: Scenario, tmp: Path, out: dict | None = None) -> None
           f"{worst:+.1f} % (goal <= +2 %: {verdict})")  # fmt: skip
 
 
+def grid_sim(tmp: Path) -> None:
+    """`udssc sim` of the grid's optimal plan (in tmp/goptimal) as its own process: figures,
+    the ego cars' mean time per km against both plans over the same seconds, CPU and peak RSS."""
+    (tmp / "grid.yaml").write_text(grid_yaml(10, 1000))
+    cmd = [sys.executable, "-m", "udssc", "sim", str(tmp / "grid.yaml"),
+           "--profiles", str(tmp / "goptimal"), "-o", str(tmp / "gsim"),
+           "--duration", f"{GRID_SIM_S:g}"]  # fmt: skip
+    t0 = time.perf_counter()
+    rc = subprocess.call(cmd, stdout=subprocess.DEVNULL)
+    wall = time.perf_counter() - t0
+    if rc != 0:
+        print(f"grid 10x10, udssc sim: exit {rc}")
+        return
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 2**20  # KiB -> GiB
+    s = json.loads((tmp / "gsim" / "summary.json").read_text())
+    print(f"grid 10x10, udssc sim optimal {GRID_SIM_S:.0f} s: collisions {len(s['collisions'])}, "
+          f"violations {len(s['violations'])} ({_kinds(s['violation_counts'])}), "
+          f"min separation {s['min_separation_m']} m; {wall:.0f} s wall, {s['cpu_s']:.0f} s "
+          f"CPU in the lock step, peak RSS {peak:.2f} GiB")  # fmt: skip
+    base, opt = load_profiles(tmp / "gbaseline"), load_profiles(tmp / "goptimal")
+    ego = {v["id"] for v in json.loads((tmp / "goptimal" / "summary.json").read_text())["vehicles"]
+           if v["ego"]}  # fmt: skip
+    km = {"baseline plan": 0.0, "optimal plan": 0.0, "sim": 0.0}
+    for v in s["vehicles"]:
+        if v["id"] in ego:
+            for name, p in (("baseline plan", base), ("optimal plan", opt)):
+                km[name] += (float(p[v["id"]].s_at([GRID_SIM_S])[0]) - p[v["id"]].s0) / 1000.0
+            km["sim"] += v["distance_m"] / 1000.0
+    pace = {k: len(ego) * GRID_SIM_S / d for k, d in km.items()}  # s per km, testbed scale
+    print(f"grid 10x10, first {GRID_SIM_S:.0f} s, {len(ego)} ego cars: "
+          + ", ".join(f"{k} {p:.0f} s per km" for k, p in pace.items())
+          + f"; sim {100.0 * (1 - pace['sim'] / pace['baseline plan']):.1f} % less time per km "
+          f"than the baseline, {100.0 * (pace['sim'] / pace['optimal plan'] - 1):+.1f} % against "
+          "the optimal plan")  # fmt: skip
+
+
 def main() -> None:
     quick = "--quick" in sys.argv[1:]
     with tempfile.TemporaryDirectory() as tmp:
@@ -130,6 +174,8 @@ def main() -> None:
                   f"160 s ({stops} stops, collisions {summ['collisions']})")  # fmt: skip
 
         quality("grid 10x10", grid, Path(tmp), grid_out)
+        if "--grid-sim" in sys.argv[1:]:
+            grid_sim(Path(tmp))
 
 
 if __name__ == "__main__":

@@ -51,6 +51,8 @@ def vehicle_summary(tr: CarTrace, duration: float) -> dict[str, Any]:
     t, x, y = a["t"][run], a["x"][run], a["y"][run]
     loop = travel_time(tr.vehicle_id, t, x, y, LoopRule(start_s=0.0, duration_s=duration))
     lat, along = np.asarray(tr.lateral), np.asarray(tr.along)
+    v = a["v"][run]
+    dist = float(np.sum(0.5 * (v[1:] + v[:-1]) * np.diff(t))) if t.size > 1 else 0.0
     return {
         "id": tr.vehicle_id,
         "route": tr.route,
@@ -58,7 +60,8 @@ def vehicle_summary(tr: CarTrace, duration: float) -> dict[str, Any]:
         "lateral_max_m": _finite(max_abs(lat)),
         "along_rms_m": _finite(rms(along)),
         "along_max_m": _finite(max_abs(along)),
-        "stops": count_stops(a["v"][run]),
+        "stops": count_stops(v),
+        "distance_m": round(dist, 4),
         "loop_time_s": None if loop.time_s is None else round(loop.time_s, 3),
     }
 

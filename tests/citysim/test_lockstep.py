@@ -44,6 +44,8 @@ def test_cars_track_their_profiles_closely(clean_run: dict) -> None:
         assert v["lateral_rms_m"] < 0.005 and v["lateral_max_m"] < 0.02
         assert v["along_rms_m"] < 0.01 and v["along_max_m"] < 0.03
         assert v["stops"] == planned[v["id"]]
+        prof = clean_run["profiles"][v["id"]]  # the true distance driven follows the plan's
+        assert abs(v["distance_m"] - (float(prof.s_at([15.0])[0]) - prof.s0)) < 0.05
     assert s["collisions"] == []
     # free-flow profiles are not coordinated plans: car 2 brakes to yield (harder than u_min,
     # below v_min); the fleet supervisor keeps car 1 its gap behind it; nothing at the zone
@@ -153,6 +155,7 @@ def test_cli_run_writes_summary(tmp_path: Path, capsys: pytest.CaptureFixture[st
         "along_rms_m",
         "along_max_m",
         "stops",
+        "distance_m",
         "loop_time_s",
         "interventions",
         "replans",
