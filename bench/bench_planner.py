@@ -8,7 +8,7 @@ collisions of the plan (both modes) and of a closed-loop `udssc sim` of the opti
 (60 s), the mean ego loop time per route in both modes (goal: optimal no more than 2 % worse on
 any route) and the mean reduction per map (goal >= 25 % on the default city).
 
-The grid's `udssc sim` (1,000 cars, 60 s) takes 15-20 min of CPU and about 3 GiB, so it runs
+The grid's `udssc sim` (1,000 cars, 60 s) takes about 20 min of CPU and 3.1 GiB, so it runs
 only with --grid-sim: the same figures, the ego cars' time per km in the sim against both plans
 over the same 60 s, and its CPU time and peak memory.
 
