@@ -115,7 +115,11 @@ def collision_kind(a: int, b: int, human: set[int]) -> str:
 
 
 SIM_TOLERANCE_SPEED = 0.02
-"""fraction of v_max: slack on the speed limits for the true wheel speed (noise, tracking)"""
+"""fraction of v_max: slack on the speed limits, for tracking"""
+SPEED_WINDOW = 0.5
+"""s, the speed limits are checked on the mean speed over this window: the drive's own noise
+(about 14 mm/s on the emulated motor, with a 0.1 s time constant) lifts single 50 ms samples
+of a car cruising a few % under v_max above it, without the car going any faster"""
 SIM_TOLERANCE_ACCEL = 0.1
 """fraction of u_max: slack on the acceleration, measured over ACCEL_WINDOW"""
 ACCEL_WINDOW = 1.0
@@ -156,6 +160,7 @@ def run_violations(result: SimResult, arrays: list[dict[str, np.ndarray]]) -> li
         accel=SIM_TOLERANCE_ACCEL * lim.u_max,
         gap=SIM_TOLERANCE_GAP,
         accel_window=ACCEL_WINDOW,
+        speed_window=SPEED_WINDOW,
         tie=SIM_FIFO_TIE,
     )
     return check(sc, t, tracks, lim, 1.0, tol)

@@ -63,6 +63,9 @@ class Tolerance:
     """m"""
     accel_window: float = 0.0
     """s, the acceleration is the speed difference over this window (0: adjacent samples)"""
+    speed_window: float = 0.0
+    """s, the speed limits are checked on the mean speed over this window, the distance covered
+    divided by the time (0: the samples' speed)"""
     tie: float = 0.0
     """s, control-zone entries closer than this are simultaneous for the FIFO check (0: 1.5
     samples); a coordinator orders those at random"""
@@ -189,6 +192,18 @@ def _accel(t: FloatArray, v: FloatArray, window: float) -> FloatArray:
     return np.where(span > 0, (hi - lo) / np.where(span > 0, span, 1.0), 0.0)
 
 
+def _mean_speed(t: FloatArray, travel: FloatArray, v: FloatArray, window: float) -> FloatArray:
+    """m/s at each sample: the distance covered over ``window`` s centred on it (shortened at
+    the ends) over that time; ``v`` itself when the window is 0."""
+    if window <= 0 or t.size < 2:
+        return v
+    lo = np.maximum(t - window / 2, t[0])
+    hi = np.minimum(t + window / 2, t[-1])
+    span = hi - lo
+    moved = np.interp(hi, t, travel) - np.interp(lo, t, travel)
+    return np.where(span > 0, moved / np.where(span > 0, span, 1.0), v)
+
+
 def _leader_gaps(sc: Scenario, tracks: Sequence[Track], k: float) -> FloatArray:
     """(N, T) centre gap (m) to the nearest car ahead on the same segment or on the follower's
     next segment; inf without one."""
@@ -243,12 +258,13 @@ def check(
     gaps = _leader_gaps(sc, tracks, k)
     for a, tr in enumerate(tracks):
         acc = _accel(t, tr.v, tol.accel_window)
+        mean_v = _mean_speed(t, tr.travel, tr.v, tol.speed_window)
         for ps in passes[tr.vehicle]:
             sl = slice(ps.first, ps.last)
-            tt, v, u, g = t[sl], tr.v[sl], acc[sl], gaps[a, sl]
+            tt, v, u, g = t[sl], mean_v[sl], acc[sl], gaps[a, sl]
             if tt.size == 0:
                 continue
-            v_floor = min(lim.v_min, float(tr.v[ps.first])) if ps.first > 0 else 0.0
+            v_floor = min(lim.v_min, float(mean_v[ps.first])) if ps.first > 0 else 0.0
             delta = lim.gamma + lim.h * v
             tests = (
                 ("v_min", v < v_floor - tol.speed, v, v_floor, np.min),

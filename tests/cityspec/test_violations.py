@@ -83,3 +83,28 @@ def test_fifo_inversion() -> None:
     found = [x for x in check(SC, T, [slow_b, fast_a], LIM, K) if x.what.startswith("fifo")]
     assert len(found) == 1 and found[0].id == 1 and found[0].what == "fifo:m1"
     assert np.isclose(found[0].value, 4.0, atol=0.05)
+
+
+def test_a_speed_window_checks_the_mean_speed_not_single_samples() -> None:
+    from cityspec.violations import Tolerance
+
+    # cruising at 8.0 m/s (v_max 8.33) with one 0.1 s sample of drive noise at 8.6 m/s: the
+    # distance hardly changes, so the mean speed over 0.5 s stays under v_max
+    base = cruise(1, "a", ZONE_A, 8.0, 8.0)
+    v = base.v.copy()
+    v[70] = 8.6
+    spike = Track(1, "a", base.s0, base.travel + np.where(np.arange(T.size) >= 70, 0.06, 0.0), v)
+    assert kinds([spike])["v_max"] == 1
+    windowed = Tolerance(speed_window=0.5)
+    assert counts(check(SC, T, [spike], LIM, K, windowed))["v_max"] == 0
+    # a real overshoot lasting a second is still found, with its mean speed as the value
+    v2 = base.v.copy()
+    fast = (T >= 6.0) & (T < 7.0)
+    v2[fast] = 8.8
+    travel = np.concatenate([[0.0], np.cumsum(0.5 * (v2[1:] + v2[:-1]) * np.diff(T))])
+    over = [
+        x
+        for x in check(SC, T, [Track(1, "a", base.s0, travel, v2)], LIM, K, windowed)
+        if x.what == "v_max"
+    ]
+    assert len(over) == 1 and 8.6 < over[0].value <= 8.8 + 1e-9
