@@ -12,11 +12,11 @@ from typing import Any
 import numpy as np
 
 from cityspec.cliopts import console
+from cityspec.coordination.coordinator import InfeasiblePlan, InfoSet
 from cityspec.errors import UdsscError
 from cityspec.profiles import SpeedProfile, write_profile
 from cityspec.scenario import Scenario, load_scenario
 from cityspec.violations import Tolerance, Track, check, counts
-from planner.coordinator import InfeasiblePlan, InfoSet
 from planner.metrics import figures
 from planner.sumo_sim import SimResult, simulate
 from planner.table import ego_table, markdown_table

@@ -15,12 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
+from cityspec.coordination.coordinator import Coordinator, InfoSet, ZoneGeometry
+from cityspec.coordination.optimal import Bounds, Leader, ZonePlan
 from cityspec.errors import UdsscError
 from cityspec.scenario import Limits, Scenario
-from planner.coordinator import Coordinator, InfoSet, ZoneGeometry
 from planner.footprints import footprint_overlaps
 from planner.network import Network, build_network
-from planner.optimal import Bounds, Leader, ZonePlan
 from planner.sumo_net import binary, build_sumo_network, edge_priorities
 from planner.sumo_routes import Placement, placements, write_routes
 from planner.yielding import GapKeeper, movers_from

@@ -7,8 +7,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from planner.coordinator import Coordinator, InfeasiblePlan, ZoneGeometry, spacing
-from planner.optimal import Bounds, minimum_time
+from cityspec.coordination.coordinator import Coordinator, InfeasiblePlan, ZoneGeometry, spacing
+from cityspec.coordination.optimal import Bounds, minimum_time
 
 B = Bounds(v_min=2.0, v_max=8.33, u_min=-3.0, u_max=3.0, gamma=6.0, h=0.5)
 ZONE = ZoneGeometry("x", 45.0, {"north": 12.0, "east": 12.0})

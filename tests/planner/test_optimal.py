@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planner.optimal import Bounds, solve, unconstrained_coefficients
+from cityspec.coordination.optimal import Bounds, solve, unconstrained_coefficients
 
 PAPER = Bounds(v_min=2.0, v_max=8.33, u_min=-3.0, u_max=3.0, gamma=6.0, h=0.5)
 

@@ -172,7 +172,7 @@ def test_merge_optimal_tracks_profiles_exactly() -> None:
     t = res.t
     k0 = int(np.searchsorted(t, y.t0)) + 2
     k1 = int(np.searchsorted(t, y.t_m)) - 1
-    from planner.optimal import solve
+    from cityspec.coordination.optimal import solve
 
     bounds_plan = solve(y.v0, 1.2 * 25 - y.p0, y.t_m - y.t0, 7.0, _bounds(MERGE))
     want = bounds_plan.v(t[k0:k1] - y.t0)
@@ -180,7 +180,7 @@ def test_merge_optimal_tracks_profiles_exactly() -> None:
 
 
 def _bounds(sc):  # type: ignore[no-untyped-def]
-    from planner.optimal import Bounds
+    from cityspec.coordination.optimal import Bounds
 
     lim = sc.limits
     return Bounds(lim.v_min, lim.v_max, lim.u_min, lim.u_max, lim.gamma, lim.h)

@@ -3,7 +3,7 @@ feasible t^m.
 
 The coordinator decides nothing: it numbers vehicles as they enter the control zone, relays
 the previous vehicle's information set, and each vehicle computes its own t^m and profile
-(planner.optimal). Pure Python, no simulator, no clock: callers pass ``t`` in.
+(cityspec.coordination.optimal). Pure Python, no simulator, no clock: callers pass ``t`` in.
 """
 
 from __future__ import annotations
@@ -14,8 +14,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from cityspec.errors import UdsscError
-from planner.optimal import (
+from cityspec.coordination.optimal import (
     Bounds,
     Leader,
     ZonePlan,
@@ -24,6 +23,7 @@ from planner.optimal import (
     no_plan_reason,
     solve,
 )
+from cityspec.errors import UdsscError
 
 
 @dataclass(frozen=True)
@@ -52,7 +52,7 @@ class InfoSet:
     """s, the lower bound on t_i^m: the later of the queue spacing behind i−1 and the
     time-optimal (bang-bang) arrival; t_m is the earliest feasible time at or after it."""
     case: str
-    """Solver case (planner.optimal.ZonePlan.case)."""
+    """Solver case (cityspec.coordination.optimal.ZonePlan.case)."""
     violations: tuple[str, ...]
     """Constraints the plan still violates (empty when feasible)."""
     t_admit: float | None = None
@@ -87,7 +87,9 @@ class InfeasiblePlan(UdsscError):
         )
 
 
-def spacing(geom: ZoneGeometry, prev_lane: str, lane: str, gamma: float, h: float, v_z: float):
+def spacing(
+    geom: ZoneGeometry, prev_lane: str, lane: str, gamma: float, h: float, v_z: float
+) -> float:
     """m, the gap g in t_i^m ≥ t_{i−1}^m + g/v^z (both cross at v^z).
 
     Same lane: the rear-end distance δ = γ + h·v^z. Another lane: the leader's whole
@@ -192,9 +194,9 @@ class Coordinator:
             try:
                 plan = self._plan(t, vid, v0, D, bounds, leader, not_before, follower)
             except InfeasiblePlan:
-                plan = self._hold_for(follower, t, vid, v0, D, bounds, leader, not_before)
-                if plan is not None:
-                    plan, hold = plan
+                held = self._hold_for(follower, t, vid, v0, D, bounds, leader, not_before)
+                if held is not None:
+                    plan, hold = held
                     t, p0, D = t + hold, p0 + v0 * hold, D - v0 * hold
                     not_before -= hold
         if plan is None:
@@ -319,7 +321,7 @@ def _queue_leader(m: _Member, t_follower_entry: float, p0_follower: float) -> Le
     shift = t_follower_entry - m.info.t0
     p_off = m.info.p0 - p0_follower
 
-    def pos(t):
+    def pos(t: np.ndarray) -> np.ndarray:
         return m.plan.p(t + shift) + p_off
 
     return pos

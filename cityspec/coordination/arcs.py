@@ -71,7 +71,10 @@ def unconstrained_coefficients(v0: float, v_m: float, D: float, T: float) -> tup
     return a, b
 
 
-def unconstrained_arc(v0: float, v_m: float, D: float, T: float, t0: float = 0.0, p0: float = 0.0):
+def unconstrained_arc(
+    v0: float, v_m: float, D: float, T: float, t0: float = 0.0, p0: float = 0.0
+) -> Piece:
+    """The single u = a t + b arc from (p0, v0) at t0 to (p0 + D, v_m) at t0 + T."""
     a, b = unconstrained_coefficients(v0, v_m, D, T)
     return Piece(t0, T, p0, v0, b, a, "unconstrained")
 

@@ -12,12 +12,12 @@ that is still infeasible says so in ``violations`` — nothing is emitted silent
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from planner.arcs import (
+from cityspec.coordination.arcs import (
     Bounds,
     Piece,
     accel_arc,
@@ -126,7 +126,9 @@ class ZonePlan:
         return sum(pc.energy() for pc in self.pieces)
 
 
-def _candidates(v0: float, v_m: float, D: float, T: float, b: Bounds):
+def _candidates(
+    v0: float, v_m: float, D: float, T: float, b: Bounds
+) -> Iterator[tuple[str, list[Piece]]]:
     """Yield (case, pieces) in the order tried: unconstrained first, then the pieced cases."""
     first = [unconstrained_arc(v0, v_m, D, T)]
     yield "unconstrained", first
