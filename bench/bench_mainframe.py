@@ -257,7 +257,12 @@ def main() -> None:
         print(
             f"{n:>6} CAVs: median {r['median_ms']:.3f} ms, p99 {r['p99_ms']:.3f} ms; ticks with "
             f"re-plans ({r['replan_ticks']:.0f} ticks, {r['replans']:.0f} re-plans): median "
-            f"{r['replan_ms']:.3f} ms"
+            f"{r['replan_ms']:.3f} ms, worst {r['replan_max_ms']:.3f} ms"
+        )
+        print(
+            f"{'':>6}       re-planning: {r['events']:.0f} events ({r['cars_per_event']:.1f} cars "
+            f"each), median {r['event_ms']:.3f} ms per event, worst {r['event_max_ms']:.3f} ms; "
+            f"{r['profiles']:.0f} closed-form profiles, {r['kept']:.0f} followed to their end"
         )
     if args.nice:
         os.nice(args.nice)

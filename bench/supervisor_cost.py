@@ -2,7 +2,9 @@
 evenly over the default city's four loops, cruising live (zones coordinated at run time), every
 car's pose fed each tick where its command put it, statuses fresh. Part way through one car in
 ten stops dead for 2 s (its pose frozen, its status FAULT), so the supervisor holds the cars
-behind and re-plans the stopped ones from where they stand; those ticks are reported apart."""
+behind and re-plans the stopped ones from where they stand (closed-form profiles, and the cars
+that depend on them); those ticks are reported apart, and the re-planning itself is timed per
+re-plan event (one stopped car going again, with the cars re-planned after it)."""
 
 from __future__ import annotations
 
@@ -54,6 +56,17 @@ def supervisor_cost(n: int, ticks: int) -> dict[str, float]:
     t_stop = ticks * dt / 3
     frozen: dict[int, tuple[float, float, float]] = {}
     costs, replan_costs = [], []
+    events: list[tuple[float, int]] = []  # (CPU s, cars re-planned) per re-plan event
+    inner = sup.replanner.replan
+
+    def timed(view, starts, now_plan):  # type: ignore[no-untyped-def]
+        c = time.process_time()
+        got = inner(view, starts, now_plan)
+        spent = time.process_time() - c
+        events.extend([(spent / len(starts), len(got) // max(1, len(starts)))] * len(starts))
+        return got
+
+    sup.replanner.replan = timed  # type: ignore[method-assign]
     for k in range(ticks + 1):
         now = 1.0 + k * dt
         t = mf.experiment_time(now) or 0.0
@@ -86,7 +99,15 @@ def supervisor_cost(n: int, ticks: int) -> dict[str, float]:
         base.append(time.process_time() - c0)
     b = float(np.median(base[1:]))
     all_costs = np.array(costs + replan_costs)
+    ev = np.array([e[0] for e in events]) * 1e3 if events else np.array([np.nan])
     return {
+        "event_ms": float(np.median(ev)),
+        "event_max_ms": float(np.max(ev)),
+        "events": float(len(events)),
+        "cars_per_event": float(np.mean([e[1] for e in events])) if events else float("nan"),
+        "profiles": float(sup.replan_profiles),
+        "kept": float(sup.replan_kept),
+        "replan_max_ms": (float(np.max(replan_costs)) - b) * 1e3 if replan_costs else float("nan"),
         "median_ms": (float(np.median(all_costs)) - b) * 1e3,
         "p99_ms": (float(np.percentile(all_costs, 99)) - b) * 1e3,
         "replan_ms": (float(np.median(replan_costs)) - b) * 1e3 if replan_costs else float("nan"),

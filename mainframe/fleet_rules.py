@@ -41,6 +41,10 @@ class SupervisorRules:
     """m, how far ahead a car ahead is looked for"""
     stop_margin_s: float = 0.35
     """s, how long a car whose pose went stale may still have driven before stopping"""
+    v_max: float = 0.3332
+    """m/s, the fastest a re-planned profile may ask (the scenario's v_max)"""
+    v_min: float = 0.08
+    """m/s, the control zones' speed floor (a re-plan from a standstill starts below it)"""
     slot_margin_s: float = 0.03
     """s, a car enters a zone no sooner than this after a rival is predicted to leave it (the
     cars' tracking errors: 0.03 s is 8 mm at 0.28 m/s)"""
@@ -58,5 +62,7 @@ def fleet_for(scenario: Scenario, live: bool = False) -> tuple[RoadMap, Supervis
         car_length=scenario.vehicle.length,
         car_width=scenario.vehicle.width,
         live=live,
+        v_max=lim.v_max,
+        v_min=lim.v_min,
     )
     return RoadMap(scenario.routes, scenario.zones), rules

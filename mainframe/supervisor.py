@@ -12,10 +12,14 @@ The rule (testbed units, route positions of the motion-capture points):
   when the fleet runs without a plan) (mainframe.zone_slots);
 - a car held back gets a horizon that ends in a stop at the right place, braking at no more than
   ``emergency_brake`` (mainframe.horizons);
-- a car that lags its command by more than ``lag_reset_m`` (stopped, weak motor, lost radio) is
-  re-planned from where it stands: its command restarts at its measured state and its plan is
-  shifted in time by the delay it has taken, so every car behind or crossing it is re-scheduled
-  by the same rule on the next tick, and it resumes at once instead of waiting for its old plan.
+- a car that lags its command by more than ``lag_reset_m`` (stopped, weak motor, lost radio),
+  and a held car that may go again, is re-planned from its measured state with a closed-form
+  profile to its next control zone at the earliest entry its zone's queue and the car ahead
+  allow, and the cars whose schedules depend on it are re-planned after it
+  (mainframe.rescheduler, mainframe.replan); beyond its profile its plan runs shifted by the
+  delay it has taken. When no such profile exists it catches up with its shifted plan at
+  ``accel``, as it does after the rules have held it. Either way it resumes at once instead
+  of waiting for its old plan to come round.
 
 A car seen by neither the motion capture nor its status for ``release_s`` has been taken off
 the floor: it is then released and no longer kept clear. The rules and ``fleet_for`` live in
@@ -36,6 +40,7 @@ from mainframe.cars_ahead import CarsAhead, split_look_back
 from mainframe.fleet_rules import SupervisorRules, fleet_for
 from mainframe.horizons import integrate
 from mainframe.plan_inverse import PlanEval, PlanInverse
+from mainframe.rescheduler import FleetView, Rescheduler
 from mainframe.roadmap import RoadMap
 from mainframe.zone_slots import ZoneSlots
 
@@ -48,6 +53,7 @@ _INF = math.inf
 _TOL = 1e-4  # m: a command this close to the plan is on the plan
 _V_TOL = 1e-3  # m/s
 _FAULT, _STOP = int(wire.Mode.FAULT), int(wire.Mode.STOP)
+_ROOTS_PER_TICK = 2  # cars re-planned per tick (with those that depend on them); more wait
 # Why a car is held, as codes, so only a change of reason costs a string.
 _NONE, _HOLD, _ZONE, _GAP, _CATCH_UP = range(5)
 _STALE, _NO_STATUS, _REPORTS, _HELD = range(4)
@@ -90,6 +96,10 @@ class Supervisor:
         look_back = split_look_back(roadmap, rules.gamma, rules.car_length, rules.car_width)
         self.ahead = CarsAhead(roadmap, self.route, look_back)
         self.zones = ZoneSlots(roadmap, self.route, rules)
+        self.replanner = Rescheduler(
+            roadmap, self.route, rules, plan, self.inverse, self.zones, period_s
+        )
+        self.overrides = self.replanner.overrides
         self.s0 = s0.copy()
         self.reset()
 
@@ -112,7 +122,13 @@ class Supervisor:
         self.zones.reset()
         self.reason = [""] * n
         self._code = np.zeros((3, n), dtype=np.int64)  # the reason's kind and its two numbers
-        self.replanning = np.zeros(n, dtype=bool)
+        self._held = np.zeros(n, dtype=bool)
+        self._pending = np.zeros(n, dtype=bool)  # to be re-planned, nearest first
+        self.overrides.reset()
+        self.replan_profiles = 0
+        """re-plans that got a closed-form profile (the others catch up with their plan)"""
+        self.replan_kept = 0
+        """closed-form profiles followed to their end"""
         self.interventions: Counter[int] = Counter()
         self.replans: Counter[int] = Counter()
         self.released: set[int] = set()
@@ -160,16 +176,18 @@ class Supervisor:
         # A car never seen cannot drive (its client needs poses): it keeps its plan until seen.
         seen = np.isfinite(self.t_seen)
         hold = seen & (~fresh | bad_mode | ~status_ok)
-        # Re-plan a car that lags (or leads) its command from its measured state.
+        # A car that lags (or leads) its command restarts from its measured state; when it is
+        # not held, or a held car may go again, it is re-planned below.
         lag = self.s_ref - self.s_meas
         off = fresh & (np.abs(lag) > r.lag_reset_m) & ~hum
-        for i in np.flatnonzero(off & ~self.replanning).tolist():
-            self.replans[self.ids[i]] += 1
-            self._event(t, i, "replan", f"{lag[i]:+.2f} m from its command: from where it stands")
-        self.replanning = off | (self.replanning & hold)
+        resume = fresh & self._held & ~hold & ~hum
+        self._held = hold.copy()
         self.s_ref = np.where(off, self.s_meas, self.s_ref)
         self.v_ref = np.where(off, np.minimum(np.maximum(self.v_meas, 0.0), self.v_ref), self.v_ref)
         self.on_plan &= ~off & ~hold
+        self.replan_kept += len(self.overrides.expire(t))
+        if hold.any():
+            self.overrides.drop(np.flatnonzero(hold))
         last_any = np.maximum(pstamp, status_at)
         gone = np.isfinite(last_any) & (now - last_any > r.release_s)
         for i in np.flatnonzero(gone).tolist():
@@ -177,9 +195,6 @@ class Supervisor:
                 self.released.add(self.ids[i])
                 self._event(t, i, "release", f"unseen for {r.release_s:g} s: no longer kept clear")
         trusted = fresh & ~hold & (np.abs(lag) <= r.lag_reset_m)
-        # The plan from each car's own (delayed) time.
-        t_row_us = np.rint((t - self.delay) * 1e6).astype(np.int64)
-        sp, vp = self.plan(t_row_us[:, None] + self.grid_us[None, :], None)
         # Where each car is (last seen when stale) and where it will be over the horizon.
         pos = np.where(fresh, self.s_meas, self.s_seen)
         disp = np.where(trusted[:, None], self.prev_s - self.prev_s[:, :1], 0.0)
@@ -190,7 +205,16 @@ class Supervisor:
             vel[hum] = v_h[:, None]
         alive = ~gone
         s_lead, v_lead, leader = self.ahead.find(pos, disp, vel, alive, r.lookahead_m)
-        motion = (self.delay, self.v_seen, self.v_ref, self.prev_s, self.prev_v, self.on_plan)
+        self._pending = (self._pending | off | resume) & fresh & ~hold & alive
+        if self._pending.any():
+            again = np.flatnonzero(self._pending)[:_ROOTS_PER_TICK]
+            self._pending[again] = False
+            self._replan(t, again, pos, leader, s_lead[:, 0], trusted, hold)
+        # The plan (or re-planned profile) from each car's own (delayed) time.
+        t_us = round(t * 1e6)
+        sp, vp = self._now_plan(None, t_us + self.grid_us[None, :])
+        following = self.on_plan & ~self.overrides.mask(self.n)  # profiles: seen by their horizon
+        motion = (self.delay, self.v_seen, self.v_ref, self.prev_s, self.prev_v, following)
         v_now = np.where(fresh, self.v_meas, self.v_seen)
         s_stop, release, zone_why = self.zones.step(
             t, pos, alive, fresh, trusted, motion, self.inverse, dt, hum, v_now
@@ -246,6 +270,7 @@ class Supervisor:
         moved = ~plan_ok
         if np.any(moved):
             idx = np.flatnonzero(moved)
+            self.overrides.drop(idx)  # held off its profile: it follows its shifted plan
             t_plan = self.plan_time(idx, s_next[idx])
             self.delay[idx] = np.maximum(0.0, (t + tau) - t_plan)
             sp1, vp1 = self._plan_at(t + tau, idx)
@@ -265,8 +290,59 @@ class Supervisor:
         return s_out, v_out
 
     def _plan_at(self, t: float, rows: IntArray) -> tuple[FloatArray, FloatArray]:
-        t_us = np.rint((t - self.delay[rows]) * 1e6).astype(np.int64)[:, None]
-        return self.plan(t_us, rows)
+        return self._now_plan(rows, np.full((rows.size, 1), round(t * 1e6), dtype=np.int64))
+
+    def _now_plan(self, rows: IntArray | None, t_us: IntArray) -> tuple[FloatArray, FloatArray]:
+        """m, m/s: what each row (None: all) is to do at experiment times ``t_us`` (µs, (rows,
+        k) or (1, k)): its re-planned profile before its end, else its plan at its own time."""
+        d = self.delay if rows is None else self.delay[rows]
+        t_own = t_us - np.rint(d * 1e6).astype(np.int64)[:, None]
+        s, v = self.plan(t_own, rows)
+        if self.overrides.active:
+            self.overrides.lay_over(rows, np.broadcast_to(t_us, t_own.shape), s, v)
+        return s, v
+
+    def _replan(
+        self,
+        t: float,
+        rows: IntArray,
+        pos: FloatArray,
+        leader: IntArray,
+        lead_at: FloatArray,
+        trusted: npt.NDArray[np.bool_],
+        hold: npt.NDArray[np.bool_],
+    ) -> None:
+        """Re-plan ``rows`` from their measured states, and the cars that depend on them."""
+        view = FleetView(
+            t,
+            pos,
+            self.s_ref,
+            self.v_ref,
+            leader,
+            lead_at,
+            trusted,
+            self.on_plan,
+            hold,
+            self.human,
+            np.where(np.isfinite(self.t_seen), self.v_seen, 0.0),
+            self.prev_s,
+            self.prev_v,
+        )
+        # From its measured speed, no faster than it was told (a stale status reads high).
+        v0 = np.minimum(np.maximum(self.v_meas, 0.0), np.maximum(self.v_ref, 0.0))
+        starts = {i: float(v0[i]) for i in rows.tolist()}
+        for i, got, why in self.replanner.replan(view, starts, self._now_plan):
+            self.replans[self.ids[i]] += 1
+            self.on_plan[i] = True
+            if got is None:
+                self.overrides.active.pop(i, None)
+                self.on_plan[i] = False
+            else:
+                self.replan_profiles += 1
+                self.delay[i] = got.delay
+                self.s_ref[i] = got.s0
+                self.v_ref[i] = got.profile.v(0.0)[0]
+            self._event(t, i, "replan", why)
 
     def _measure(
         self,

@@ -44,6 +44,10 @@ class ZoneSlots:
         self.zone_len = np.array([e.length for e in entries])[:, None] + 2 * pad[:, None]
         """m, (entries, 1): each entry's zone length along its route, widened"""
         self._control = np.array([e.control_length for e in entries])[:, None]
+        self.start = self._start[:, 0]
+        """m, (entries,): where each entry's zone begins on its route, widened"""
+        self.control = self._control[:, 0]
+        """m, (entries,): each entry's control-zone length"""
         self.reset()
 
     def reset(self) -> None:
@@ -52,6 +56,17 @@ class ZoneSlots:
         """s, experiment time each car reached each control zone (nan: not near it)"""
         self.granted = np.zeros((self.n_e, self.n), dtype=bool)
         """each car let into each zone"""
+        n_e, n = self.n_e, self.n
+        self.t_in = np.full((n_e, n), _INF)
+        """s, at the last step: when each car near each zone is predicted in (inf: not near)"""
+        self.t_out = np.full((n_e, n), _INF)
+        """s, at the last step: when each car near each zone is predicted out (inf: not known)"""
+        self.key = np.full((n_e, n), _INF)
+        """at the last step: each approaching car's slot key (earlier goes first)"""
+        self.holders = np.zeros((n_e, n), dtype=bool)
+        """at the last step: each car in each zone or let in"""
+        self.rel = np.full((n_e, n), np.nan)
+        """m, at the last step: car position minus zone start (nan: not on that road)"""
 
     def step(
         self,
@@ -159,6 +174,7 @@ class ZoneSlots:
         )
         self.granted |= inside & fresh[None, :]
         holders = inside | self.granted
+        self.t_in, self.t_out, self.key, self.holders, self.rel = t_in, t_out, key, holders, rel
         # The cars waiting to be let in (no slot for a human: it goes when its driver goes).
         wp, wc = np.nonzero(approach & ~self.granted & ~hum[None, :])
         if wc.size == 0:

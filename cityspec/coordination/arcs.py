@@ -159,9 +159,14 @@ def accel_arc(
     if change.size == 0:
         return None
     a_, b_ = float(grid[change[0]]), float(grid[change[0] + 1])
+    # The sign at a_ never changes (a_ only moves to points of that sign), and once the
+    # midpoint is an end the bracket cannot shrink further: the same root, fewer evaluations.
+    sign_a = np.sign(residual(a_))
     for _ in range(80):
         mid = (a_ + b_) / 2
-        if np.sign(residual(mid)) == np.sign(residual(a_)):
+        if mid in (a_, b_):
+            break
+        if np.sign(residual(mid)) == sign_a:
             a_ = mid
         else:
             b_ = mid

@@ -1,0 +1,214 @@
+"""Re-planning from measured states, for the fleet supervisor: a closed-form energy-optimal
+profile (cityspec.coordination) from where a car stands to its next control zone's entry, at
+the earliest entry time its zone's queue and the car ahead allow; beyond it, the car's plan
+shifted by the delay that leaves it.
+
+A re-plan targets, in this order:
+
+- the entry of the next conflict zone on the car's route when the car is in its control zone
+  and can reach the zone's planned speed there within its bounds; the entry time is the
+  earliest at which every car on a conflicting road that goes before it (in the zone, let in,
+  or with an earlier slot) is predicted out, plus ``slot_margin_s``, and at which the gap
+  γ + h·v to the car ahead holds over the profile and the zone's crossing;
+- otherwise a point ``JOIN_M`` (or as far as it needs to reach its plan's speed) ahead, short
+  of the next zone, at the earliest time the gap to the car ahead allows.
+
+Speeds: from a standstill the zone's v_min does not apply before the target (the speed floor
+is 0 and the profile reaches the planned speed at the target); a car stopped inside a zone
+restarts at once towards a point past the zone's exit, the zone being held for it until it
+is out. Accelerations are planned at ``PLAN_SHARE`` of the scenario's bounds, speeds within
+[0, v_max]. The supervisor's rules still clamp whatever a profile says.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from cityspec.coordination.optimal import Bounds, Leader, ZonePlan, earliest_plan
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+PLAN_SHARE = 0.9  # of u_min, u_max: room for the cars' tracking
+JOIN_M = 0.3  # m ahead at least, when the target is not a zone entry
+_HORIZON_S = 8.0  # s, the latest entry looked for after the earliest
+_SCAN_S = 0.2  # s between entry times tried
+_RESOLUTION_S = 0.02  # s, the entry time's resolution
+_LEAD_STEP_S = 0.05  # s between tabulated positions of the car ahead
+
+
+@dataclass(frozen=True, eq=False)
+class Replan:
+    """One car's closed-form profile, in experiment time and command coordinates."""
+
+    t0: float
+    """s, experiment time it starts"""
+    s0: float
+    """m, unwrapped route position it starts from"""
+    profile: ZonePlan
+    """the profile: position (m since ``s0``) and speed (m/s) over t − ``t0`` in [0, T] s"""
+    delay: float
+    """s, how far the car runs behind its plan once the profile ends"""
+    entry: int
+    """the zone entry it targets (mainframe.roadmap.RoadMap.entries), −1: a point on its road"""
+    arcs: FloatArray
+    """(arcs, 5): each arc's start (s since ``t0``), position (m since ``s0``), speed (m/s),
+    acceleration (m/s²) and jerk (m/s³), for sampling many times at once"""
+
+    def sample(self, tau: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """m since ``s0`` and m/s at ``tau`` (s since ``t0``, within [0, T])."""
+        a = self.arcs
+        k = np.searchsorted(a[:, 0], tau, side="right") - 1
+        np.clip(k, 0, a.shape[0] - 1, out=k)
+        row = a[k]
+        x = np.maximum(tau - row[:, 0], 0.0)
+        u0, j = row[:, 3], row[:, 4]
+        p = row[:, 1] + x * (row[:, 2] + x * (0.5 * u0 + x * j / 6.0))
+        v = row[:, 2] + x * (u0 + 0.5 * j * x)
+        return p, v
+
+    @property
+    def t_end(self) -> float:
+        """s, experiment time the profile ends (at the target)"""
+        return self.t0 + self.profile.T
+
+
+@dataclass(frozen=True)
+class Target:
+    """Where a re-plan ends."""
+
+    s: float
+    """m, unwrapped route position"""
+    v: float
+    """m/s, the plan's speed there"""
+    t_plan: float
+    """s, the plan time at which the plan reaches ``s``"""
+    entry: int
+    """the zone entry at ``s``, −1: none"""
+    after_s: float
+    """s, how long past the target the gap to the car ahead must hold too (a zone's crossing)"""
+
+
+def bounds_for(
+    v_min: float,
+    v_max: float,
+    u_min: float,
+    u_max: float,
+    gamma: float,
+    h: float,
+    v0: float,
+    v_end: float,
+) -> Bounds:
+    """The bounds of one re-plan: v_min lowered to what the car has and is asked for (down to
+    0 from a standstill), the accelerations at ``PLAN_SHARE``."""
+    floor = min(v_min, v0, v_end)
+    return Bounds(0.999 * floor, v_max, PLAN_SHARE * u_min, PLAN_SHARE * u_max, gamma, h)
+
+
+def solve_replan(
+    t: float,
+    s0: float,
+    v0: float,
+    target: Target,
+    bounds: Bounds,
+    leader: Leader | None,
+    not_before: float,
+) -> Replan | None:
+    """The earliest feasible closed-form profile from (``s0`` m, ``v0`` m/s) at ``t`` to
+    ``target``, no sooner than ``not_before`` s from now; None when none exists within
+    ``_HORIZON_S`` s."""
+    dist = target.s - s0
+    if dist <= 1e-3 or not math.isfinite(not_before):
+        return None
+    if leader is not None:
+        # Behind a car that will not have moved on far enough in time: no profile can reach
+        # the target keeping the gap (a deficit it starts with may not grow).
+        span = np.array([0.0, _HORIZON_S + not_before + target.after_s + dist / 0.05])
+        lead = leader(span)
+        short0 = max(bounds.gamma + bounds.h * v0 - float(lead[0]), 0.0)
+        if float(lead[1]) - dist < bounds.gamma + bounds.h * target.v - short0 - 1e-6:
+            return None
+    v0 = min(max(v0, 0.0), bounds.v_max)
+    plan = earliest_plan(
+        v0,
+        dist,
+        target.v,
+        bounds,
+        leader,
+        not_before=max(not_before, 0.0),
+        horizon=_HORIZON_S,
+        scan=_SCAN_S,
+        resolution=_RESOLUTION_S,
+        after=target.after_s,
+    )
+    if plan is None:
+        return None
+    arcs = np.array([[pc.t_start, pc.p0, pc.v0, pc.u0, pc.jerk] for pc in plan.pieces])
+    return Replan(t, s0, plan, t + plan.T - target.t_plan, target.entry, arcs)
+
+
+def lead_table(s_rel: FloatArray) -> Leader:
+    """A car ahead from its positions (m, the follower's coordinates) tabulated every
+    ``_LEAD_STEP_S`` s from now; past the table it stays at its last position."""
+    grid = np.arange(s_rel.size) * _LEAD_STEP_S
+
+    def pos(tau: np.ndarray) -> np.ndarray:
+        return np.interp(np.asarray(tau, dtype=float), grid, s_rel)
+
+    return pos
+
+
+def lead_grid(span_s: float) -> FloatArray:
+    """s, the times from now a car ahead is tabulated at for ``lead_table``."""
+    return np.arange(0.0, span_s + _LEAD_STEP_S, _LEAD_STEP_S)
+
+
+class Overrides:
+    """The re-planned cars' profiles, by row, laid over their plans."""
+
+    def __init__(self) -> None:
+        self.active: dict[int, Replan] = {}
+
+    def reset(self) -> None:
+        self.active.clear()
+
+    def mask(self, n: int) -> npt.NDArray[np.bool_]:
+        """Rows that follow a profile now."""
+        out = np.zeros(n, dtype=bool)
+        if self.active:
+            out[list(self.active)] = True
+        return out
+
+    def expire(self, t: float) -> list[int]:
+        """Drop the profiles that have ended by ``t`` (s); the rows dropped."""
+        done = [i for i, r in self.active.items() if r.t_end <= t]
+        for i in done:
+            del self.active[i]
+        return done
+
+    def drop(self, rows: IntArray) -> None:
+        for i in rows.tolist():
+            self.active.pop(i, None)
+
+    def lay_over(self, rows: IntArray | None, t_us: IntArray, s: FloatArray, v: FloatArray) -> None:
+        """Replace, in place, the plan's s (m) and v (m/s) of ``rows`` (None: every row) at
+        experiment times ``t_us`` (µs, (rows, k)) by the profiles before their ends."""
+        for i, r in self.active.items():
+            if rows is None:
+                k = i
+            else:
+                hit = np.flatnonzero(rows == i)
+                if hit.size == 0:
+                    continue
+                k = int(hit[0])
+            tau = t_us[k] * 1e-6 - r.t0
+            on = tau < r.profile.T
+            if not np.any(on):
+                continue
+            p_on, v_on = r.sample(np.maximum(tau[on], 0.0))
+            s[k, on] = r.s0 + p_on
+            v[k, on] = np.maximum(v_on, 0.0)
