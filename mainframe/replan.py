@@ -23,7 +23,7 @@ is out. Accelerations are planned at ``PLAN_SHARE`` of the scenario's bounds, sp
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -39,6 +39,8 @@ _HORIZON_S = 8.0  # s, the latest entry looked for after the earliest
 _SCAN_S = 0.2  # s between entry times tried
 _RESOLUTION_S = 0.02  # s, the entry time's resolution
 _LEAD_STEP_S = 0.05  # s between tabulated positions of the car ahead
+_WAITS_S = (0.5, 1.0, 2.0)  # s a car at rest may wait for the car ahead to pull away first
+_AT_REST = 0.01  # m/s: slower counts as at rest (stopping from it takes one 50 ms sample)
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,7 +48,7 @@ class Replan:
     """One car's closed-form profile, in experiment time and command coordinates."""
 
     t0: float
-    """s, experiment time it starts"""
+    """s, experiment time it starts (a car at rest may wait there until then)"""
     s0: float
     """m, unwrapped route position it starts from"""
     profile: ZonePlan
@@ -145,10 +147,37 @@ def solve_replan(
         resolution=_RESOLUTION_S,
         after=target.after_s,
     )
+    wait = 0.0
+    if plan is None and leader is not None and v0 < _AT_REST:
+        # At rest right behind a car that is only starting: a profile u = a·t + b would close
+        # in on it at once (the gap grows with h·v); wait for it to pull away, then go.
+        for wait in _WAITS_S:
+            plan = earliest_plan(
+                0.0,
+                dist,
+                target.v,
+                replace(bounds, v_min=0.0),
+                _shifted(leader, wait),
+                not_before=max(not_before - wait, 0.0),
+                horizon=_HORIZON_S,
+                scan=_SCAN_S,
+                resolution=_RESOLUTION_S,
+                after=target.after_s,
+            )
+            if plan is not None:
+                break
     if plan is None:
         return None
     arcs = np.array([[pc.t_start, pc.p0, pc.v0, pc.u0, pc.jerk] for pc in plan.pieces])
-    return Replan(t, s0, plan, t + plan.T - target.t_plan, target.entry, arcs)
+    t0 = t + wait
+    return Replan(t0, s0, plan, t0 + plan.T - target.t_plan, target.entry, arcs)
+
+
+def _shifted(leader: Leader, wait: float) -> Leader:
+    def pos(tau: np.ndarray) -> np.ndarray:
+        return leader(np.asarray(tau, dtype=float) + wait)
+
+    return pos
 
 
 def lead_table(s_rel: FloatArray) -> Leader:

@@ -86,7 +86,9 @@ class Rescheduler:
         inverse: PlanInverse,
         zones: ZoneSlots,
         dt: float,
+        ids: list[int],
     ) -> None:
+        self.ids = ids
         self.map = roadmap
         self.route = route
         self.rules = rules
@@ -120,11 +122,15 @@ class Rescheduler:
             self.overrides.active[i] = got
             for f in self._behind(view, i, now_plan):
                 if f not in done:
-                    queue.append((f, float(view.s_ref[f]), float(view.v_ref[f]), f"behind {i}"))
+                    queue.append(
+                        (f, float(view.s_ref[f]), float(view.v_ref[f]), f"behind {self.ids[i]}")
+                    )
             if got.entry >= 0:
                 for q in self._after_in_zone(view, i, got):
                     if q not in done:
-                        queue.append((q, float(view.s_ref[q]), float(view.v_ref[q]), f"after {i}"))
+                        queue.append(
+                            (q, float(view.s_ref[q]), float(view.v_ref[q]), f"after {self.ids[i]}")
+                        )
         return out
 
     # -- one car ---------------------------------------------------------------------------------
@@ -207,9 +213,13 @@ class Rescheduler:
         near = np.isfinite(t_in) & others[None, :]
         first = z.holders[rivals] & others[None, :]
         if not z.holders[e, i]:
-            if self.rules.live:
-                mine = z.key[e, i]
-                first |= near & (z.key[rivals] < (mine if math.isfinite(mine) else math.inf))
+            # A car keeps its place in the zone's order: the cars with an earlier slot than
+            # the one it had go first; one that had none goes after the cars due before it.
+            mine = z.key[e, i]
+            if math.isfinite(mine):
+                first |= near & (z.key[rivals] < mine)
+            elif self.rules.live:
+                first |= near & np.isfinite(z.key[rivals])
             else:
                 first |= near & (t_in < t + t_m)
         if not np.any(first):
@@ -269,7 +279,8 @@ class Rescheduler:
         cand: list[tuple[float, int]] = []
         for p in rivals.tolist():
             for q in np.flatnonzero(np.isfinite(z.t_in[p]) & ~z.holders[p]).tolist():
-                late = z.key[p, q] > z.key[e, i] if self.rules.live else z.t_in[p, q] >= got.t_end
+                mine = z.key[e, i]
+                late = z.key[p, q] > mine if math.isfinite(mine) else z.t_in[p, q] >= got.t_end
                 if (
                     q != i
                     and late

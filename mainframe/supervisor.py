@@ -38,6 +38,7 @@ import numpy.typing as npt
 from cityspec import wire
 from mainframe.cars_ahead import CarsAhead, split_look_back
 from mainframe.fleet_rules import SupervisorRules, fleet_for
+from mainframe.hold_log import log_reasons
 from mainframe.horizons import integrate
 from mainframe.plan_inverse import PlanEval, PlanInverse
 from mainframe.rescheduler import FleetView, Rescheduler
@@ -54,9 +55,6 @@ _TOL = 1e-4  # m: a command this close to the plan is on the plan
 _V_TOL = 1e-3  # m/s
 _FAULT, _STOP = int(wire.Mode.FAULT), int(wire.Mode.STOP)
 _ROOTS_PER_TICK = 2  # cars re-planned per tick (with those that depend on them); more wait
-# Why a car is held, as codes, so only a change of reason costs a string.
-_NONE, _HOLD, _ZONE, _GAP, _CATCH_UP = range(5)
-_STALE, _NO_STATUS, _REPORTS, _HELD = range(4)
 
 
 class Supervisor:
@@ -97,7 +95,7 @@ class Supervisor:
         self.ahead = CarsAhead(roadmap, self.route, look_back)
         self.zones = ZoneSlots(roadmap, self.route, rules)
         self.replanner = Rescheduler(
-            roadmap, self.route, rules, plan, self.inverse, self.zones, period_s
+            roadmap, self.route, rules, plan, self.inverse, self.zones, period_s, self.ids
         )
         self.overrides = self.replanner.overrides
         self.s0 = s0.copy()
@@ -206,13 +204,18 @@ class Supervisor:
         alive = ~gone
         s_lead, v_lead, leader = self.ahead.find(pos, disp, vel, alive, r.lookahead_m)
         self._pending = (self._pending | off | resume) & fresh & ~hold & alive
+        new: list[int] = []
         if self._pending.any():
             again = np.flatnonzero(self._pending)[:_ROOTS_PER_TICK]
             self._pending[again] = False
-            self._replan(t, again, pos, leader, s_lead[:, 0], trusted, hold)
+            new = self._replan(t, again, pos, leader, s_lead[:, 0], trusted, hold)
         # The plan (or re-planned profile) from each car's own (delayed) time.
         t_us = round(t * 1e6)
         sp, vp = self._now_plan(None, t_us + self.grid_us[None, :])
+        if new:  # the cars behind see the new profiles now, not a tick late
+            disp[new] = sp[new] - sp[new, :1]
+            vel[new] = vp[new]
+            s_lead, v_lead, leader = self.ahead.find(pos, disp, vel, alive, r.lookahead_m)
         following = self.on_plan & ~self.overrides.mask(self.n)  # profiles: seen by their horizon
         motion = (self.delay, self.v_seen, self.v_ref, self.prev_s, self.prev_v, following)
         v_now = np.where(fresh, self.v_meas, self.v_seen)
@@ -250,7 +253,8 @@ class Supervisor:
         changed = np.any(np.abs(s_out - sp) > _TOL, axis=1) | np.any(
             np.abs(v_out - vp) > _V_TOL, axis=1
         )
-        self._log_reasons(
+        log_reasons(
+            self,
             t,
             plan_ok | hum,  # a person is never held by the supervisor: nothing to log
             hold,
@@ -311,8 +315,9 @@ class Supervisor:
         lead_at: FloatArray,
         trusted: npt.NDArray[np.bool_],
         hold: npt.NDArray[np.bool_],
-    ) -> None:
-        """Re-plan ``rows`` from their measured states, and the cars that depend on them."""
+    ) -> list[int]:
+        """Re-plan ``rows`` from their measured states, and the cars that depend on them; the
+        rows that got a closed-form profile."""
         view = FleetView(
             t,
             pos,
@@ -331,6 +336,7 @@ class Supervisor:
         # From its measured speed, no faster than it was told (a stale status reads high).
         v0 = np.minimum(np.maximum(self.v_meas, 0.0), np.maximum(self.v_ref, 0.0))
         starts = {i: float(v0[i]) for i in rows.tolist()}
+        new = []
         for i, got, why in self.replanner.replan(view, starts, self._now_plan):
             self.replans[self.ids[i]] += 1
             self.on_plan[i] = True
@@ -339,10 +345,12 @@ class Supervisor:
                 self.on_plan[i] = False
             else:
                 self.replan_profiles += 1
+                new.append(i)
                 self.delay[i] = got.delay
                 self.s_ref[i] = got.s0
                 self.v_ref[i] = got.profile.v(0.0)[0]
             self._event(t, i, "replan", why)
+        return new
 
     def _measure(
         self,
@@ -370,56 +378,6 @@ class Supervisor:
         self.v_seen[sel] = self.v_meas[sel]
         self.t_seen[sel] = pstamp[sel]
 
-    def _log_reasons(
-        self,
-        t: float,
-        plan_ok: npt.NDArray[np.bool_],
-        hold: npt.NDArray[np.bool_],
-        changed: npt.NDArray[np.bool_],
-        fresh: npt.NDArray[np.bool_],
-        status_ok: npt.NDArray[np.bool_],
-        modes: IntArray,
-        zone_why: tuple[IntArray, IntArray],
-        leader: IntArray,
-        gap_first: npt.NDArray[np.bool_],
-    ) -> None:
-        """Count an intervention when a car starts being held, and log each change of reason."""
-        zp, zc = zone_why
-        work = ~plan_ok
-        bad = (modes == _FAULT) | (modes == _STOP)
-        cause = np.where(~fresh, _STALE, np.where(~status_ok, _NO_STATUS, _HELD))
-        cause[fresh & status_ok & bad] = _REPORTS
-        moved = work & ~hold & changed
-        gap = moved & (leader >= 0) & ((zp < 0) | gap_first)
-        zone = moved & ~gap & (zp >= 0)
-        # hold implies work: a held car is never on its plan.
-        kind = np.where(hold, _HOLD, np.where(gap, _GAP, np.where(zone, _ZONE, moved * _CATCH_UP)))
-        a = np.where(hold, cause, np.where(gap, leader, np.where(zone, zp, 0)))
-        b = np.where(hold & (cause == _REPORTS), modes, np.where(zone, zc, 0))
-        old = self._code
-        diff = np.flatnonzero((kind != old[0]) | (a != old[1]) | (b != old[2]))
-        if diff.size == 0:
-            return
-        code = np.stack([kind, a, b])
-        self._code[:, diff] = code[:, diff]
-        for i in diff.tolist():
-            kind_i, a_i, b_i = (int(x) for x in code[:, i])
-            why = ""
-            if kind_i == _HOLD:
-                why = "stop: " + _cause_text(a_i, b_i)
-            elif kind_i == _ZONE:
-                why = f"zone {self.map.entries[a_i].zone_id}: {self.ids[b_i]} first"
-            elif kind_i == _GAP:
-                why = f"gap to {self.ids[a_i]}"
-            elif kind_i == _CATCH_UP:
-                why = "catching up with its plan"
-            if why != self.reason[i]:
-                if why and not self.reason[i]:
-                    self.interventions[self.ids[i]] += 1
-                if why:
-                    self._event(t, i, "hold", why)
-                self.reason[i] = why
-
     def _event(self, t: float, i: int, kind: str, what: str) -> None:
         ev = {"t": round(t, 3), "vehicle_id": self.ids[i], "kind": kind, "what": what}
         self.events.append(ev)
@@ -443,11 +401,3 @@ class Supervisor:
             "events_total": self.events_total,
             "events": list(self.events),
         }
-
-
-def _cause_text(cause: int, mode: int) -> str:
-    if cause == _STALE:
-        return "pose stale"
-    if cause == _NO_STATUS:
-        return "no status"
-    return f"car reports {wire.Mode(mode).name}" if cause == _REPORTS else "held"

@@ -1,0 +1,80 @@
+"""The fleet supervisor's log of why it holds each car: an intervention counted when a car starts
+being held, an event for each change of reason. Reasons are kept as codes (kind and two
+numbers), so a tick where nothing changed costs no string."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import numpy.typing as npt
+
+from cityspec import wire
+
+if TYPE_CHECKING:
+    from mainframe.supervisor import Supervisor
+
+IntArray = npt.NDArray[np.int64]
+
+_FAULT, _STOP = int(wire.Mode.FAULT), int(wire.Mode.STOP)
+_NONE, _HOLD, _ZONE, _GAP, _CATCH_UP = range(5)
+_STALE, _NO_STATUS, _REPORTS, _HELD = range(4)
+
+
+def log_reasons(
+    sup: Supervisor,
+    t: float,
+    plan_ok: npt.NDArray[np.bool_],
+    hold: npt.NDArray[np.bool_],
+    changed: npt.NDArray[np.bool_],
+    fresh: npt.NDArray[np.bool_],
+    status_ok: npt.NDArray[np.bool_],
+    modes: IntArray,
+    zone_why: tuple[IntArray, IntArray],
+    leader: IntArray,
+    gap_first: npt.NDArray[np.bool_],
+) -> None:
+    """Count an intervention when a car starts being held, and log each change of reason."""
+    zp, zc = zone_why
+    work = ~plan_ok
+    bad = (modes == _FAULT) | (modes == _STOP)
+    cause = np.where(~fresh, _STALE, np.where(~status_ok, _NO_STATUS, _HELD))
+    cause[fresh & status_ok & bad] = _REPORTS
+    moved = work & ~hold & changed
+    gap = moved & (leader >= 0) & ((zp < 0) | gap_first)
+    zone = moved & ~gap & (zp >= 0)
+    # hold implies work: a held car is never on its plan.
+    kind = np.where(hold, _HOLD, np.where(gap, _GAP, np.where(zone, _ZONE, moved * _CATCH_UP)))
+    a = np.where(hold, cause, np.where(gap, leader, np.where(zone, zp, 0)))
+    b = np.where(hold & (cause == _REPORTS), modes, np.where(zone, zc, 0))
+    old = sup._code
+    diff = np.flatnonzero((kind != old[0]) | (a != old[1]) | (b != old[2]))
+    if diff.size == 0:
+        return
+    code = np.stack([kind, a, b])
+    sup._code[:, diff] = code[:, diff]
+    for i in diff.tolist():
+        kind_i, a_i, b_i = (int(x) for x in code[:, i])
+        why = ""
+        if kind_i == _HOLD:
+            why = "stop: " + _cause_text(a_i, b_i)
+        elif kind_i == _ZONE:
+            why = f"zone {sup.map.entries[a_i].zone_id}: {sup.ids[b_i]} first"
+        elif kind_i == _GAP:
+            why = f"gap to {sup.ids[a_i]}"
+        elif kind_i == _CATCH_UP:
+            why = "catching up with its plan"
+        if why != sup.reason[i]:
+            if why and not sup.reason[i]:
+                sup.interventions[sup.ids[i]] += 1
+            if why:
+                sup._event(t, i, "hold", why)
+            sup.reason[i] = why
+
+
+def _cause_text(cause: int, mode: int) -> str:
+    if cause == _STALE:
+        return "pose stale"
+    if cause == _NO_STATUS:
+        return "no status"
+    return f"car reports {wire.Mode(mode).name}" if cause == _REPORTS else "held"
