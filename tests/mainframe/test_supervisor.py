@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from cityspec import wire
+from cityspec.coordination.optimal import Bounds, minimum_time
 from cityspec.profiles import constant_profile
 from cityspec.scenario import Scenario, load_scenario
-from cityspec.coordination.optimal import Bounds, minimum_time
 from mainframe.core import CavSpec, CoreSettings, MainframeCore
 from mainframe.replan import PLAN_SHARE
 from mainframe.roadmap import RoadMap
