@@ -13,30 +13,41 @@ A re-plan targets, in this order:
 - otherwise a point ``JOIN_M`` (or as far as it needs to reach its plan's speed) ahead, short
   of the next zone, at the earliest time the gap to the car ahead allows.
 
-Speeds: from a standstill the zone's v_min does not apply before the target (the speed floor
-is 0 and the profile reaches the planned speed at the target); a car stopped inside a zone
-restarts at once towards a point past the zone's exit, the zone being held for it until it
-is out. Accelerations are planned at ``PLAN_SHARE`` of the scenario's bounds, speeds within
-[0, v_max]. The supervisor's rules still clamp whatever a profile says.
+Speeds: a re-plan's floor is 0, not the control zone's v_min: a car restarting from rest, or
+one that must wait for its slot, may be slower than v_min before its target; it reaches the
+planned speed (≥ v_min) at the target. A car at rest right behind a car that is only starting
+waits 0.5, 1 or 2 s for it to pull away before it goes, when no profile from now keeps the gap.
+A car stopped inside a zone restarts at once towards a point past the zone's exit, the zone
+being held for it until it is out. Accelerations are planned at ``PLAN_SHARE`` of the
+scenario's bounds, speeds within [0, v_max]. The supervisor's rules still clamp whatever a
+profile says.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
-from cityspec.coordination.optimal import Bounds, Leader, ZonePlan, earliest_plan
+from cityspec.coordination.optimal import (
+    Bounds,
+    Leader,
+    ZonePlan,
+    minimum_time,
+    no_plan_reason,
+    plan_at,
+)
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
 PLAN_SHARE = 0.9  # of u_min, u_max: room for the cars' tracking
 JOIN_M = 0.3  # m ahead at least, when the target is not a zone entry
-_HORIZON_S = 8.0  # s, the latest entry looked for after the earliest
-_SCAN_S = 0.2  # s between entry times tried
+_STEPS_S = (0.0, 0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
+"""s after the earliest arrival the bounds allow, the arrivals tried"""
+_HORIZON_S = _STEPS_S[-1]
 _RESOLUTION_S = 0.02  # s, the entry time's resolution
 _LEAD_STEP_S = 0.05  # s between tabulated positions of the car ahead
 _WAITS_S = (0.5, 1.0, 2.0)  # s a car at rest may wait for the car ahead to pull away first
@@ -95,20 +106,11 @@ class Target:
     """s, how long past the target the gap to the car ahead must hold too (a zone's crossing)"""
 
 
-def bounds_for(
-    v_min: float,
-    v_max: float,
-    u_min: float,
-    u_max: float,
-    gamma: float,
-    h: float,
-    v0: float,
-    v_end: float,
-) -> Bounds:
-    """The bounds of one re-plan: v_min lowered to what the car has and is asked for (down to
-    0 from a standstill), the accelerations at ``PLAN_SHARE``."""
-    floor = min(v_min, v0, v_end)
-    return Bounds(0.999 * floor, v_max, PLAN_SHARE * u_min, PLAN_SHARE * u_max, gamma, h)
+def bounds_for(v_max: float, u_min: float, u_max: float, gamma: float, h: float) -> Bounds:
+    """The bounds of a re-plan: speeds in [0, v_max] (the control zone's v_min does not bind a
+    car that must wait or that starts from rest: the profile reaches the zone's speed at its
+    target), the accelerations at ``PLAN_SHARE``."""
+    return Bounds(0.0, v_max, PLAN_SHARE * u_min, PLAN_SHARE * u_max, gamma, h)
 
 
 def solve_replan(
@@ -135,35 +137,14 @@ def solve_replan(
         if float(lead[1]) - dist < bounds.gamma + bounds.h * target.v - short0 - 1e-6:
             return None
     v0 = min(max(v0, 0.0), bounds.v_max)
-    plan = earliest_plan(
-        v0,
-        dist,
-        target.v,
-        bounds,
-        leader,
-        not_before=max(not_before, 0.0),
-        horizon=_HORIZON_S,
-        scan=_SCAN_S,
-        resolution=_RESOLUTION_S,
-        after=target.after_s,
-    )
+    plan = _earliest(v0, dist, target.v, bounds, leader, not_before, target.after_s)
     wait = 0.0
     if plan is None and leader is not None and v0 < _AT_REST:
         # At rest right behind a car that is only starting: a profile u = a·t + b would close
         # in on it at once (the gap grows with h·v); wait for it to pull away, then go.
         for wait in _WAITS_S:
-            plan = earliest_plan(
-                0.0,
-                dist,
-                target.v,
-                replace(bounds, v_min=0.0),
-                _shifted(leader, wait),
-                not_before=max(not_before - wait, 0.0),
-                horizon=_HORIZON_S,
-                scan=_SCAN_S,
-                resolution=_RESOLUTION_S,
-                after=target.after_s,
-            )
+            later = _shifted(leader, wait)
+            plan = _earliest(0.0, dist, target.v, bounds, later, not_before - wait, target.after_s)
             if plan is not None:
                 break
     if plan is None:
@@ -171,6 +152,40 @@ def solve_replan(
     arcs = np.array([[pc.t_start, pc.p0, pc.v0, pc.u0, pc.jerk] for pc in plan.pieces])
     t0 = t + wait
     return Replan(t0, s0, plan, t0 + plan.T - target.t_plan, target.entry, arcs)
+
+
+def _earliest(
+    v0: float,
+    dist: float,
+    v_end: float,
+    bounds: Bounds,
+    leader: Leader | None,
+    not_before: float,
+    after: float,
+) -> ZonePlan | None:
+    """The energy-optimal profile with the earliest arrival T ≥ ``not_before`` (s) at which it
+    meets the bounds and the gap to ``leader``: arrivals tried ``_STEPS_S`` after the earliest
+    the bounds allow (dense first: a moving car's window can be narrow), then bisected to
+    ``_RESOLUTION_S`` between the last that failed and the first that worked."""
+    if no_plan_reason(v0, dist, v_end, bounds) is not None:
+        return None
+    lo = max(minimum_time(v0, dist, v_end, bounds) * (1 + 1e-9), not_before, 1e-6)
+    last = lo
+    for k, step in enumerate(_STEPS_S):
+        plan = plan_at(v0, dist, lo + step, v_end, bounds, leader, after)
+        if plan is None:
+            last = lo + step
+            continue
+        a, b = last, lo + step
+        while k and b - a > _RESOLUTION_S:
+            mid = 0.5 * (a + b)
+            got = plan_at(v0, dist, mid, v_end, bounds, leader, after)
+            if got is None:
+                a = mid
+            else:
+                b, plan = mid, got
+        return plan
+    return None
 
 
 def _shifted(leader: Leader, wait: float) -> Leader:

@@ -99,38 +99,34 @@ class Rescheduler:
         self.overrides = Overrides()
 
     def replan(
-        self, view: FleetView, starts: dict[int, float], now_plan: RowsEval
-    ) -> list[tuple[int, Replan | None, str]]:
-        """Re-plan the rows of ``starts`` from their measured states (row → speed m/s, the
-        position being ``view.pos``), then the cars that depend on them. Per car re-planned:
-        its row, its profile (None: no closed-form profile; it catches up with its plan) and
-        what it was re-planned for. Profiles are installed in ``self.overrides`` as found."""
-        out: list[tuple[int, Replan | None, str]] = []
+        self, view: FleetView, starts: dict[int, tuple[float, float]], now_plan: RowsEval
+    ) -> list[tuple[int, Replan | None, str, int]]:
+        """Re-plan the rows of ``starts`` (row → position m, speed m/s), then the cars that
+        depend on them (from their commands). Per car re-planned: its row, its profile (None:
+        no closed-form profile; it catches up with its plan), what it was re-planned for, and
+        the row of ``starts`` it was re-planned for. Profiles are installed in
+        ``self.overrides`` as found."""
+        out: list[tuple[int, Replan | None, str, int]] = []
         done: set[int] = set()
-        queue: list[tuple[int, float, float, str]] = [
-            (i, float(view.pos[i]), v, "") for i, v in starts.items()
-        ]
+        queue = [(i, s0, v0, "", i) for i, (s0, v0) in starts.items()]
         while queue and len(out) < MAX_PER_EVENT * len(starts):
-            i, s0, v0, cause = queue.pop(0)
+            i, s0, v0, cause, root = queue.pop(0)
             if i in done:
                 continue
             done.add(i)
             got, why = self._one(view, i, s0, v0, now_plan)
-            out.append((i, got, (cause + "; " if cause else "") + why))
+            out.append((i, got, (cause + "; " if cause else "") + why, root))
             if got is None:
                 continue
             self.overrides.active[i] = got
-            for f in self._behind(view, i, now_plan):
-                if f not in done:
-                    queue.append(
-                        (f, float(view.s_ref[f]), float(view.v_ref[f]), f"behind {self.ids[i]}")
-                    )
+            after = [(f, f"behind {self.ids[i]}") for f in self._behind(view, i, now_plan)]
             if got.entry >= 0:
-                for q in self._after_in_zone(view, i, got):
-                    if q not in done:
-                        queue.append(
-                            (q, float(view.s_ref[q]), float(view.v_ref[q]), f"after {self.ids[i]}")
-                        )
+                after += [(q, f"after {self.ids[i]}") for q in self._after_in_zone(view, i, got)]
+            queue += [
+                (f, float(view.s_ref[f]), float(view.v_ref[f]), why_f, root)
+                for f, why_f in after
+                if f not in done
+            ]
         return out
 
     # -- one car ---------------------------------------------------------------------------------
@@ -142,7 +138,7 @@ class Rescheduler:
         target = self._target(i, s0, v0)
         if target is None:
             return None, "no target short of the next zone: catching up with its plan"
-        b = bounds_for(r.v_min, r.v_max, -r.brake, r.accel, r.gamma, r.h, v0, target.v)
+        b = bounds_for(r.v_max, -r.brake, r.accel, r.gamma, r.h)
         not_before = self._slot(view, i, target) if target.entry >= 0 else 0.0
         if not math.isfinite(not_before):
             zone = self.map.entries[target.entry].zone_id
