@@ -15,8 +15,9 @@ A re-plan targets, in this order:
 
 Speeds: a re-plan's floor is 0, not the control zone's v_min: a car restarting from rest, or
 one that must wait for its slot, may be slower than v_min before its target; it reaches the
-planned speed (≥ v_min) at the target. A car at rest right behind a car that is only starting
-waits 0.5, 1 or 2 s for it to pull away before it goes, when no profile from now keeps the gap.
+planned speed (≥ v_min) at the target. A car at rest for which no profile from now works (right
+behind a car that is only starting, or with a late slot) waits where it stands 0.5, 1, 2 or
+4 s, the first of these that works, before it goes.
 A car stopped inside a zone restarts at once towards a point past the zone's exit, the zone
 being held for it until it is out. Accelerations are planned at ``PLAN_SHARE`` of the
 scenario's bounds, speeds within [0, v_max]. The supervisor's rules still clamp whatever a
@@ -50,7 +51,7 @@ _STEPS_S = (0.0, 0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 
 _HORIZON_S = _STEPS_S[-1]
 _RESOLUTION_S = 0.02  # s, the entry time's resolution
 _LEAD_STEP_S = 0.05  # s between tabulated positions of the car ahead
-_WAITS_S = (0.5, 1.0, 2.0)  # s a car at rest may wait for the car ahead to pull away first
+_WAITS_S = (0.5, 1.0, 2.0, 4.0)  # s a car at rest may wait where it stands before it goes
 _AT_REST = 0.01  # m/s: slower counts as at rest (stopping from it takes one 50 ms sample)
 
 
@@ -139,11 +140,12 @@ def solve_replan(
     v0 = min(max(v0, 0.0), bounds.v_max)
     plan = _earliest(v0, dist, target.v, bounds, leader, not_before, target.after_s)
     wait = 0.0
-    if plan is None and leader is not None and v0 < _AT_REST:
-        # At rest right behind a car that is only starting: a profile u = a·t + b would close
-        # in on it at once (the gap grows with h·v); wait for it to pull away, then go.
+    if plan is None and v0 < _AT_REST:
+        # At rest right behind a car that is only starting, a profile u = a·t + b would close
+        # in on it at once (the gap grows with h·v); at rest with a late slot, it would have
+        # to roll back first. Wait where it stands, then go.
         for wait in _WAITS_S:
-            later = _shifted(leader, wait)
+            later = None if leader is None else _shifted(leader, wait)
             plan = _earliest(0.0, dist, target.v, bounds, later, not_before - wait, target.after_s)
             if plan is not None:
                 break

@@ -40,6 +40,10 @@ RowsEval = Callable[[IntArray, IntArray], tuple[FloatArray, FloatArray]]
 MAX_PER_EVENT = 8  # cars re-planned for one car's re-plan, itself included
 _LEAD_SPAN_S = 30.0  # s of the car ahead's motion a re-plan is checked against
 _PAST_EXIT_M = 0.1  # m past a zone's exit a car stopped inside it re-plans to
+SLOT_SLACK_S = 0.5
+"""s a re-planned entry leaves after the car before it is predicted out, on top of the zone
+rule's margin: a profile reaches the zone at speed, too close to stop when a car before it is
+slowed in the last second (0.28 m/s takes 1.2 s to stop at 2·|u_min|)"""
 
 
 @dataclass(frozen=True)
@@ -220,7 +224,7 @@ class Rescheduler:
                 first |= near & (t_in < t + t_m)
         if not np.any(first):
             return max(t_m, 0.0)
-        out = float(np.max(t_out[first])) + self.rules.slot_margin_s
+        out = float(np.max(t_out[first])) + self.rules.slot_margin_s + SLOT_SLACK_S
         return max(out - t, t_m, 0.0)
 
     def _leader(self, view: FleetView, i: int, s0: float, now_plan: RowsEval) -> Leader | None:
@@ -270,7 +274,7 @@ class Rescheduler:
         """Rows on a conflicting road, waiting at ``got``'s zone, whose entry falls before row
         ``i`` is out of it: they go after it, in their order."""
         z, e = self.zones, got.entry
-        t_out_i = self._exit_time(i, got) + self.rules.slot_margin_s
+        t_out_i = self._exit_time(i, got) + self.rules.slot_margin_s + SLOT_SLACK_S
         rivals = np.flatnonzero(self.map.conflict[e])
         cand: list[tuple[float, int]] = []
         for p in rivals.tolist():

@@ -17,6 +17,7 @@ from cityspec.profiles import constant_profile
 from cityspec.scenario import Scenario, load_scenario
 from mainframe.core import CavSpec, CoreSettings, MainframeCore
 from mainframe.replan import PLAN_SHARE
+from mainframe.rescheduler import SLOT_SLACK_S
 from mainframe.roadmap import RoadMap
 from mainframe.supervisor import fleet_for
 
@@ -258,7 +259,7 @@ def test_a_re_planned_car_enters_a_zone_at_the_earliest_free_slot(scenario: Scen
     got = sup.overrides.active[0]
     assert got.entry == e_a
     # Not before car 3 is predicted out, and no later than the re-plan's resolution after.
-    slot = t_out + sup.rules.slot_margin_s
+    slot = t_out + sup.rules.slot_margin_s + SLOT_SLACK_S
     assert slot - 1e-6 <= got.t_end <= slot + 0.03
     lim = scenario.testbed_limits()
     b = Bounds(0.0, lim.v_max, PLAN_SHARE * lim.u_min, PLAN_SHARE * lim.u_max)
