@@ -40,10 +40,11 @@ RowsEval = Callable[[IntArray, IntArray], tuple[FloatArray, FloatArray]]
 MAX_PER_EVENT = 8  # cars re-planned for one car's re-plan, itself included
 _LEAD_SPAN_S = 30.0  # s of the car ahead's motion a re-plan is checked against
 _PAST_EXIT_M = 0.1  # m past a zone's exit a car stopped inside it re-plans to
-SLOT_SLACK_S = 0.5
+SLOT_SLACK_S = 0.15
 """s a re-planned entry leaves after the car before it is predicted out, on top of the zone
-rule's margin: a profile reaches the zone at speed, too close to stop when a car before it is
-slowed in the last second (0.28 m/s takes 1.2 s to stop at 2·|u_min|)"""
+rule's margin: a profile reaches the zone at speed, and a car too close to stop is let in, so
+a car before it slowed at the last moment would still be there (0 overlaps on the default
+city coordinated live with 0.15 s; one in 80 s with none)"""
 
 
 @dataclass(frozen=True)
