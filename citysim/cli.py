@@ -238,6 +238,7 @@ def add_supervision(summary: dict[str, Any], result: Any) -> None:
     summary["supervisor"] = (
         {
             "released": sup.get("released", []),
+            "profiles": sup.get("profiles", {}),
             "events_total": sup.get("events_total", 0),
             "events": sup.get("events", []),
         }

@@ -1,6 +1,6 @@
 """The fleet supervisor's log of why it holds each car: an intervention counted when a car starts
-being held, an event for each change of reason. Reasons are kept as codes (kind and two
-numbers), so a tick where nothing changed costs no string."""
+being held, an event for each change of reason, and the report of it all. Reasons are kept as
+codes (kind and two numbers), so a tick where nothing changed costs no string."""
 
 from __future__ import annotations
 
@@ -78,3 +78,26 @@ def _cause_text(cause: int, mode: int) -> str:
     if cause == _NO_STATUS:
         return "no status"
     return f"car reports {wire.Mode(mode).name}" if cause == _REPORTS else "held"
+
+
+def report(sup: Supervisor) -> dict[str, object]:
+    """Interventions and re-plans per vehicle, re-planned profiles, and the latest events."""
+    return {
+        "vehicles": {
+            str(v): {
+                "interventions": sup.interventions[v],
+                "replans": sup.replans[v],
+                "delay_s": round(float(sup.delay[i]), 3),
+                "holding": sup.reason[i],
+            }
+            for i, v in enumerate(sup.ids)
+        },
+        "released": sorted(sup.released),
+        "profiles": {
+            "replans_with_profile": sup.replan_profiles,
+            "followed_to_end": sup.replan_kept,
+            "zone_schedules": sup.schedules,
+        },
+        "events_total": sup.events_total,
+        "events": list(sup.events),
+    }

@@ -38,7 +38,7 @@ import numpy.typing as npt
 from cityspec import wire
 from mainframe.cars_ahead import CarsAhead, split_look_back
 from mainframe.fleet_rules import SupervisorRules, fleet_for
-from mainframe.hold_log import log_reasons
+from mainframe.hold_log import log_reasons, report
 from mainframe.horizons import integrate
 from mainframe.plan_inverse import PlanEval, PlanInverse
 from mainframe.rescheduler import FleetView, Rescheduler
@@ -408,17 +408,4 @@ class Supervisor:
 
     def report(self) -> dict[str, object]:
         """Interventions and re-plans per vehicle, and the latest events (JSON-serialisable)."""
-        return {
-            "vehicles": {
-                str(v): {
-                    "interventions": self.interventions[v],
-                    "replans": self.replans[v],
-                    "delay_s": round(float(self.delay[i]), 3),
-                    "holding": self.reason[i],
-                }
-                for i, v in enumerate(self.ids)
-            },
-            "released": sorted(self.released),
-            "events_total": self.events_total,
-            "events": list(self.events),
-        }
+        return report(self)
