@@ -179,15 +179,19 @@ class Rescheduler:
         length = float(self.map.length[self.route[i]])
         mine = self.map.by_route[int(self.route[i])]
         ahead_m, nxt = math.inf, -1
+        u = PLAN_SHARE * min(self.rules.accel, self.rules.brake)
         for e in mine:
             rel = (s0 - z.start[e]) % length
             if rel < z.zone_len[e, 0]:  # inside: restart towards past its exit
-                s_t = s0 + float(z.zone_len[e, 0]) - rel + _PAST_EXIT_M
-                t_p, v_p = self._plan_speed(i, s_t)
+                past = float(z.zone_len[e, 0]) - rel + _PAST_EXIT_M
+                t_p, v_p = self._plan_speed(i, s0 + past)
+                reach = 1.2 * abs(v_p * v_p - v0 * v0) / (2 * u)
+                if reach > past:
+                    t_p, v_p = self._plan_speed(i, s0 + reach)
+                s_t = s0 + max(past, reach)
                 return Target(s_t, v_p, t_p, -1, 0.0) if math.isfinite(t_p) else None
             if length - rel < ahead_m:
                 ahead_m, nxt = length - rel, e
-        u = PLAN_SHARE * min(self.rules.accel, self.rules.brake)
         if nxt >= 0 and ahead_m <= z.control[nxt]:
             t_p, v_p = self._plan_speed(i, s0 + ahead_m)
             if math.isfinite(t_p) and abs(v_p * v_p - v0 * v0) / (2 * u) <= ahead_m:

@@ -10,7 +10,9 @@ import pytest
 
 from citysim.faults import parse_fault
 from citysim.freeflow import free_flow_profiles
-from citysim.overlaps import fault_run
+from citysim.lockstep import SimOptions, run_lockstep
+from citysim.overlaps import fault_run, zone_overlaps
+from citysim.summary import build_summary
 from cityspec.profiles import SpeedProfile, load_profiles
 from cityspec.scenario import Scenario, load_scenario
 from mainframe.live import cruise_profiles
@@ -76,3 +78,29 @@ def test_live_coordination_without_a_plan(path: Path, run_s: float) -> None:
     got = fault_run(sc, cruise_profiles(sc), (), run_s, live=True)
     assert got.collisions == 0 and got.overlaps == 0
     assert all(lt is not None for lt in got.loops.values())
+
+
+def _resumes_with_a_profile(
+    sc: Scenario, prof: dict[int, SpeedProfile], spec: str, vid: int, run_s: float
+) -> None:
+    """The car stopped by ``spec`` is re-planned with a closed-form profile when it may go
+    again, and nothing touches."""
+    res = run_lockstep(sc, prof, SimOptions(duration=run_s, faults=(parse_fault(spec),)))
+    assert build_summary(res)["collisions"] == []
+    assert zone_overlaps(sc, res.traces, run_s) == []
+    events = res.supervision["events"]
+    assert isinstance(events, list)
+    mine = [e for e in events if e["kind"] == "replan" and e["vehicle_id"] == vid]
+    assert any(" at t = " in str(e["what"]) for e in mine)  # a profile, not a catch-up
+    profiles = res.supervision["profiles"]
+    assert isinstance(profiles, dict) and profiles["replans_with_profile"] >= 1
+
+
+@pytest.mark.parametrize("spec", ["stall:2@6+6", "occlude:2@6+5"])
+def test_two_loops_a_stopped_car_resumes_with_a_profile(loops: tuple, spec: str) -> None:
+    _resumes_with_a_profile(*loops, spec, 2, 40.0)
+
+
+@pytest.mark.parametrize("spec", ["stall:8@20+6", "occlude:8@20+5"])
+def test_default_city_a_stopped_car_resumes_with_a_profile(city: tuple, spec: str) -> None:
+    _resumes_with_a_profile(*city, spec, 8, 52.0)
