@@ -364,7 +364,7 @@ class Supervisor:
                 self.overrides.active.pop(i, None)
                 self.on_plan[i] = False
             else:
-                self.replan_profiles += 1
+                self.replan_profiles += int(meas[root])
                 new.append(i)
                 self.delay[i] = got.delay
                 self.s_ref[i] = got.s0
