@@ -96,7 +96,6 @@ def report(sup: Supervisor) -> dict[str, object]:
         "profiles": {
             "replans_with_profile": sup.replan_profiles,
             "followed_to_end": sup.replan_kept,
-            "zone_schedules": sup.schedules,
         },
         "events_total": sup.events_total,
         "events": list(sup.events),

@@ -43,8 +43,7 @@ _PAST_EXIT_M = 0.1  # m past a zone's exit a car stopped inside it re-plans to
 SLOT_SLACK_S = 0.15
 """s a re-planned entry leaves after the car before it is predicted out, on top of the zone
 rule's margin: a profile reaches the zone at speed, and a car too close to stop is let in, so
-a car before it slowed at the last moment would still be there (0 overlaps on the default
-city coordinated live with 0.15 s; one in 80 s with none)"""
+a car before it slowed at the last moment would still be there"""
 
 
 @dataclass(frozen=True)

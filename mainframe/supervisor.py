@@ -123,9 +123,6 @@ class Supervisor:
         self._held = np.zeros(n, dtype=bool)
         self._lagging = np.zeros(n, dtype=bool)
         self._pending = np.zeros(n, dtype=bool)  # to be re-planned, nearest first
-        self._measured = np.zeros(n, dtype=bool)  # ... from its measured state (else its command)
-        self.schedules = 0
-        """profiles planned as cars reach a control zone (live coordination)"""
         self.overrides.reset()
         self.replan_profiles = 0
         """re-plans that got a closed-form profile (the others catch up with their plan)"""
@@ -209,12 +206,7 @@ class Supervisor:
             vel[hum] = v_h[:, None]
         alive = ~gone
         s_lead, v_lead, leader = self.ahead.find(pos, disp, vel, alive, r.lookahead_m)
-        self._pending |= lags | resume
-        self._measured |= lags | resume
-        if r.live:  # no plan: each car is scheduled as it reaches a control zone
-            self._pending |= self.zones.arrived & trusted & ~hum
-        self._pending &= fresh & ~hold & alive
-        self._measured &= self._pending
+        self._pending = (self._pending | lags | resume) & fresh & ~hold & alive
         new: list[int] = []
         if self._pending.any():
             again = np.flatnonzero(self._pending)[:_ROOTS_PER_TICK]
@@ -346,31 +338,21 @@ class Supervisor:
         )
         # From its measured speed, no faster than it was told (a stale status reads high).
         v0 = np.minimum(np.maximum(self.v_meas, 0.0), np.maximum(self.v_ref, 0.0))
-        meas = self._measured
-        starts = {
-            i: (float(pos[i]), float(v0[i]))
-            if meas[i]
-            else (float(self.s_ref[i]), float(self.v_ref[i]))
-            for i in rows.tolist()
-        }
+        starts = {i: (float(pos[i]), float(v0[i])) for i in rows.tolist()}
         new = []
-        for i, got, why, root in self.replanner.replan(view, starts, self._now_plan):
-            if meas[root]:
-                self.replans[self.ids[i]] += 1
-            else:
-                self.schedules += 1
+        for i, got, why, _ in self.replanner.replan(view, starts, self._now_plan):
+            self.replans[self.ids[i]] += 1
             self.on_plan[i] = True
             if got is None:
                 self.overrides.active.pop(i, None)
                 self.on_plan[i] = False
             else:
-                self.replan_profiles += int(meas[root])
+                self.replan_profiles += 1
                 new.append(i)
                 self.delay[i] = got.delay
                 self.s_ref[i] = got.s0
                 self.v_ref[i] = got.profile.v(0.0)[0]
-            self._event(t, i, "replan" if meas[root] else "schedule", why)
-        self._measured[rows] = False
+            self._event(t, i, "replan", why)
         return new
 
     def _measure(

@@ -65,8 +65,6 @@ class ZoneSlots:
         """at the last step: each approaching car's slot key (earlier goes first)"""
         self.holders = np.zeros((n_e, n), dtype=bool)
         """at the last step: each car in each zone or let in"""
-        self.arrived = np.zeros(n, dtype=bool)
-        """at the last step: the cars that reached a control zone"""
         self.rel = np.full((n_e, n), np.nan)
         """m, at the last step: car position minus zone start (nan: not on that road)"""
 
@@ -116,9 +114,7 @@ class ZoneSlots:
         approach = (rel >= -reach) & (rel < 0.0) & alive[None, :] & ~inside
         self.granted &= inside | approach
         self.arrival = np.where(approach | inside, self.arrival, np.nan)
-        new = approach & np.isnan(self.arrival)
-        self.arrived = new.any(axis=0)
-        self.arrival = np.where(new, t, self.arrival)
+        self.arrival = np.where(approach & np.isnan(self.arrival), t, self.arrival)
         # Each car's planned entry into and exit from the zones near it (shifted by its delay):
         # what it will do when nothing holds it; a car not trusted to follow it never leaves.
         near = approach | inside
