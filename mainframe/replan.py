@@ -49,6 +49,7 @@ JOIN_M = 0.3  # m ahead at least, when the target is not a zone entry
 _STEPS_S = (0.0, 0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
 """s after the earliest arrival the bounds allow, the arrivals tried"""
 _HORIZON_S = _STEPS_S[-1]
+_CALLS = 24  # profiles tried per re-plan at most (≈ 0.2 ms each)
 _RESOLUTION_S = 0.02  # s, the entry time's resolution
 _LEAD_STEP_S = 0.05  # s between tabulated positions of the car ahead
 _WAITS_S = (0.5, 1.0, 2.0, 4.0)  # s a car at rest may wait where it stands before it goes
@@ -138,7 +139,8 @@ def solve_replan(
         if float(lead[1]) - dist < bounds.gamma + bounds.h * target.v - short0 - 1e-6:
             return None
     v0 = min(max(v0, 0.0), bounds.v_max)
-    plan = _earliest(v0, dist, target.v, bounds, leader, not_before, target.after_s)
+    budget = [_CALLS]
+    plan = _earliest(v0, dist, target.v, bounds, leader, not_before, target.after_s, budget)
     wait = 0.0
     if plan is None and v0 < _AT_REST:
         # At rest right behind a car that is only starting, a profile u = a·t + b would close
@@ -146,8 +148,9 @@ def solve_replan(
         # to roll back first. Wait where it stands, then go.
         for wait in _WAITS_S:
             later = None if leader is None else _shifted(leader, wait)
-            plan = _earliest(0.0, dist, target.v, bounds, later, not_before - wait, target.after_s)
-            if plan is not None:
+            nb = not_before - wait
+            plan = _earliest(0.0, dist, target.v, bounds, later, nb, target.after_s, budget)
+            if plan is not None or budget[0] <= 0:
                 break
     if plan is None:
         return None
@@ -164,22 +167,28 @@ def _earliest(
     leader: Leader | None,
     not_before: float,
     after: float,
+    budget: list[int],
 ) -> ZonePlan | None:
     """The energy-optimal profile with the earliest arrival T ≥ ``not_before`` (s) at which it
     meets the bounds and the gap to ``leader``: arrivals tried ``_STEPS_S`` after the earliest
     the bounds allow (dense first: a moving car's window can be narrow), then bisected to
-    ``_RESOLUTION_S`` between the last that failed and the first that worked."""
+    ``_RESOLUTION_S`` between the last that failed and the first that worked; at most
+    ``budget[0]`` profiles tried (counted down), so a re-plan fits in a tick."""
     if no_plan_reason(v0, dist, v_end, bounds) is not None:
         return None
     lo = max(minimum_time(v0, dist, v_end, bounds) * (1 + 1e-9), not_before, 1e-6)
     last = lo
     for k, step in enumerate(_STEPS_S):
+        if budget[0] <= 0:
+            return None
+        budget[0] -= 1
         plan = plan_at(v0, dist, lo + step, v_end, bounds, leader, after)
         if plan is None:
             last = lo + step
             continue
         a, b = last, lo + step
         while k and b - a > _RESOLUTION_S:
+            budget[0] -= 1
             mid = 0.5 * (a + b)
             got = plan_at(v0, dist, mid, v_end, bounds, leader, after)
             if got is None:

@@ -37,7 +37,7 @@ BoolArray = npt.NDArray[np.bool_]
 RowsEval = Callable[[IntArray, IntArray], tuple[FloatArray, FloatArray]]
 """(rows, µs experiment times (rows, k)) → each row's current plan (s m, v m/s), (rows, k)"""
 
-MAX_PER_EVENT = 8  # cars re-planned for one car's re-plan, itself included
+MAX_PER_EVENT = 4  # cars re-planned for one car's re-plan, itself included
 _LEAD_SPAN_S = 30.0  # s of the car ahead's motion a re-plan is checked against
 _PAST_EXIT_M = 0.1  # m past a zone's exit a car stopped inside it re-plans to
 SLOT_SLACK_S = 0.15

@@ -54,7 +54,7 @@ _INF = math.inf
 _TOL = 1e-4  # m: a command this close to the plan is on the plan
 _V_TOL = 1e-3  # m/s
 _FAULT, _STOP = int(wire.Mode.FAULT), int(wire.Mode.STOP)
-_ROOTS_PER_TICK = 2  # cars re-planned per tick (with those that depend on them); more wait
+_ROOTS_PER_TICK = 1  # cars re-planned per tick (with those that depend on them); more wait
 
 
 class Supervisor:
