@@ -145,6 +145,9 @@ def accel_arc(
     v0: float, v_m: float, D: float, T: float, uc: float, kind: str
 ) -> list[Piece] | None:
     """u = uc on [0, t1], then the unconstrained arc whose initial u equals uc (continuity)."""
+    # Python floats: the bisection's scalar steps cost a fraction of numpy scalars' (same IEEE
+    # arithmetic, same results).
+    v0, v_m, D, T, uc = float(v0), float(v_m), float(D), float(T), float(uc)
 
     def residual(t1):  # type: ignore[no-untyped-def]  # float or array
         v1 = v0 + uc * t1
@@ -161,12 +164,12 @@ def accel_arc(
     a_, b_ = float(grid[change[0]]), float(grid[change[0] + 1])
     # The sign at a_ never changes (a_ only moves to points of that sign), and once the
     # midpoint is an end the bracket cannot shrink further: the same root, fewer evaluations.
-    sign_a = np.sign(residual(a_))
+    sign_a = _sign(residual(a_))
     for _ in range(80):
         mid = (a_ + b_) / 2
         if mid in (a_, b_):
             break
-        if np.sign(residual(mid)) == sign_a:
+        if _sign(residual(mid)) == sign_a:
             a_ = mid
         else:
             b_ = mid
@@ -176,6 +179,11 @@ def accel_arc(
         return None
     first = Piece(0.0, t1, 0.0, v0, uc, 0.0, kind)
     return [first, unconstrained_arc(v1, v_m, D - p1, T - t1, t0=t1, p0=p1)]
+
+
+def _sign(x: float) -> int:
+    """np.sign of a finite float, as an int."""
+    return (x > 0) - (x < 0)
 
 
 def reverse_arcs(pieces: Sequence[Piece], D: float, T: float) -> list[Piece]:
