@@ -49,7 +49,8 @@ JOIN_M = 0.3  # m ahead at least, when the target is not a zone entry
 _STEPS_S = (0.0, 0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
 """s after the earliest arrival the bounds allow, the arrivals tried"""
 _HORIZON_S = _STEPS_S[-1]
-_CALLS = 24  # profiles tried per re-plan at most (≈ 0.2 ms each)
+CALLS_PER_TICK = 32
+"""profiles tried per tick at most (≈ 0.1–0.3 ms each): a re-plan fits in the tick"""
 _RESOLUTION_S = 0.02  # s, the entry time's resolution
 _LEAD_STEP_S = 0.05  # s between tabulated positions of the car ahead
 _WAITS_S = (0.5, 1.0, 2.0, 4.0)  # s a car at rest may wait where it stands before it goes
@@ -123,10 +124,11 @@ def solve_replan(
     bounds: Bounds,
     leader: Leader | None,
     not_before: float,
+    budget: list[int],
 ) -> Replan | None:
     """The earliest feasible closed-form profile from (``s0`` m, ``v0`` m/s) at ``t`` to
     ``target``, no sooner than ``not_before`` s from now; None when none exists within
-    ``_HORIZON_S`` s."""
+    ``_HORIZON_S`` s, or within ``budget[0]`` profiles tried (counted down)."""
     dist = target.s - s0
     if dist <= 1e-3 or not math.isfinite(not_before):
         return None
@@ -139,14 +141,19 @@ def solve_replan(
         if float(lead[1]) - dist < bounds.gamma + bounds.h * target.v - short0 - 1e-6:
             return None
     v0 = min(max(v0, 0.0), bounds.v_max)
-    budget = [_CALLS]
     plan = _earliest(v0, dist, target.v, bounds, leader, not_before, target.after_s, budget)
     wait = 0.0
     if plan is None and v0 < _AT_REST:
         # At rest right behind a car that is only starting, a profile u = a·t + b would close
         # in on it at once (the gap grows with h·v); at rest with a late slot, it would have
         # to roll back first. Wait where it stands, then go.
-        for wait in _WAITS_S:
+        # With a late slot, first wait just long enough to make it at full acceleration.
+        t_min = minimum_time(0.0, dist, target.v, bounds)
+        late = (
+            not_before - 1.05 * t_min if no_plan_reason(0.0, dist, target.v, bounds) is None else 0
+        )
+        waits = ((late,) if late > 0 else ()) + _WAITS_S
+        for wait in waits:
             later = None if leader is None else _shifted(leader, wait)
             nb = not_before - wait
             plan = _earliest(0.0, dist, target.v, bounds, later, nb, target.after_s, budget)

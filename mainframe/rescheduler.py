@@ -18,6 +18,7 @@ from cityspec.coordination.optimal import Leader
 from mainframe.fleet_rules import SupervisorRules
 from mainframe.plan_inverse import PlanEval, PlanInverse
 from mainframe.replan import (
+    CALLS_PER_TICK,
     JOIN_M,
     PLAN_SHARE,
     Overrides,
@@ -101,6 +102,7 @@ class Rescheduler:
         self.zones = zones
         self.dt = dt
         self.overrides = Overrides()
+        self._budget = [CALLS_PER_TICK]
 
     def replan(
         self, view: FleetView, starts: dict[int, tuple[float, float]], now_plan: RowsEval
@@ -112,6 +114,7 @@ class Rescheduler:
         ``self.overrides`` as found."""
         out: list[tuple[int, Replan | None, str, int]] = []
         done: set[int] = set()
+        self._budget = [CALLS_PER_TICK]
         queue = [(i, s0, v0, "", i) for i, (s0, v0) in starts.items()]
         while queue and len(out) < MAX_PER_EVENT * len(starts):
             i, s0, v0, cause, root = queue.pop(0)
@@ -148,14 +151,14 @@ class Rescheduler:
             zone = self.map.entries[target.entry].zone_id
             return None, f"zone {zone} held by a car not seen leaving: catching up with its plan"
         leader = self._leader(view, i, s0, now_plan)
-        got = solve_replan(view.t, s0, v0, target, b, leader, not_before)
+        got = solve_replan(view.t, s0, v0, target, b, leader, not_before, self._budget)
         for _ in range(3):  # a later entry may fall behind another slot: go after it too
             if got is None or target.entry < 0:
                 break
             later = self._slot(view, i, target, got.t_end - view.t)
-            if later <= got.profile.T + 1e-6:
+            if later <= got.t_end - view.t + 1e-6:
                 break
-            got = solve_replan(view.t, s0, v0, target, b, leader, later)
+            got = solve_replan(view.t, s0, v0, target, b, leader, later, self._budget)
         if got is None:
             return None, "no closed-form profile: catching up with its plan"
         where = (

@@ -263,7 +263,10 @@ def test_a_re_planned_car_enters_a_zone_at_the_earliest_free_slot(scenario: Scen
     assert slot - 1e-6 <= got.t_end <= slot + 0.03
     lim = scenario.testbed_limits()
     b = Bounds(0.0, lim.v_max, PLAN_SHARE * lim.u_min, PLAN_SHARE * lim.u_max)
-    assert slot > got.t0 + minimum_time(0.0, got.profile.distance, V, b) + 0.5  # the queue binds
+    t_replan = float(_replans(mf)[0]["t"])  # type: ignore[arg-type]
+    assert got.t0 >= t_replan  # it may wait where it stands first
+    # The queue binds: from a standstill it could have been there sooner.
+    assert slot > t_replan + minimum_time(0.0, got.profile.distance, V, b) + 0.5
     s, v = horizons(mf)
     _within_limits(scenario, s[0], v[0])
     assert "zone x1 at t = " in str(_replans(mf)[0]["what"])
