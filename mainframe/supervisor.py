@@ -12,10 +12,14 @@ The rule (testbed units, route positions of the motion-capture points):
   when the fleet runs without a plan) (mainframe.zone_slots);
 - a car held back gets a horizon that ends in a stop at the right place, braking at no more than
   ``emergency_brake`` (mainframe.horizons);
-- a car that lags its command by more than ``lag_reset_m`` (stopped, weak motor, lost radio) is
-  re-planned from where it stands: its command restarts at its measured state and its plan is
-  shifted in time by the delay it has taken, so every car behind or crossing it is re-scheduled
-  by the same rule on the next tick, and it resumes at once instead of waiting for its old plan.
+- a car that lags its command by more than ``lag_reset_m`` (stopped, weak motor, lost radio),
+  and a held car that may go again, is re-planned from its measured state with a closed-form
+  profile to its next control zone at the earliest entry its zone's queue and the car ahead
+  allow, and the cars whose schedules depend on it are re-planned after it
+  (mainframe.rescheduler, mainframe.replan); beyond its profile its plan runs shifted by the
+  delay it has taken. When no such profile exists it catches up with its shifted plan at
+  ``accel``, as it does after the rules have held it. Either way it resumes at once instead
+  of waiting for its old plan to come round.
 
 A car seen by neither the motion capture nor its status for ``release_s`` has been taken off
 the floor: it is then released and no longer kept clear. The rules and ``fleet_for`` live in
@@ -34,8 +38,10 @@ import numpy.typing as npt
 from cityspec import wire
 from mainframe.cars_ahead import CarsAhead, split_look_back
 from mainframe.fleet_rules import SupervisorRules, fleet_for
+from mainframe.hold_log import log_reasons, report
 from mainframe.horizons import integrate
 from mainframe.plan_inverse import PlanEval, PlanInverse
+from mainframe.rescheduler import FleetView, Rescheduler
 from mainframe.roadmap import RoadMap
 from mainframe.zone_slots import ZoneSlots
 
@@ -48,9 +54,7 @@ _INF = math.inf
 _TOL = 1e-4  # m: a command this close to the plan is on the plan
 _V_TOL = 1e-3  # m/s
 _FAULT, _STOP = int(wire.Mode.FAULT), int(wire.Mode.STOP)
-# Why a car is held, as codes, so only a change of reason costs a string.
-_NONE, _HOLD, _ZONE, _GAP, _CATCH_UP = range(5)
-_STALE, _NO_STATUS, _REPORTS, _HELD = range(4)
+_ROOTS_PER_TICK = 1  # cars re-planned per tick (with those that depend on them); more wait
 
 
 class Supervisor:
@@ -90,6 +94,10 @@ class Supervisor:
         look_back = split_look_back(roadmap, rules.gamma, rules.car_length, rules.car_width)
         self.ahead = CarsAhead(roadmap, self.route, look_back)
         self.zones = ZoneSlots(roadmap, self.route, rules)
+        self.replanner = Rescheduler(
+            roadmap, self.route, rules, plan, self.inverse, self.zones, period_s, self.ids
+        )
+        self.overrides = self.replanner.overrides
         self.s0 = s0.copy()
         self.reset()
 
@@ -112,7 +120,14 @@ class Supervisor:
         self.zones.reset()
         self.reason = [""] * n
         self._code = np.zeros((3, n), dtype=np.int64)  # the reason's kind and its two numbers
-        self.replanning = np.zeros(n, dtype=bool)
+        self._held = np.zeros(n, dtype=bool)
+        self._lagging = np.zeros(n, dtype=bool)
+        self._pending = np.zeros(n, dtype=bool)  # to be re-planned, nearest first
+        self.overrides.reset()
+        self.replan_profiles = 0
+        """re-plans that got a closed-form profile (the others catch up with their plan)"""
+        self.replan_kept = 0
+        """closed-form profiles followed to their end"""
         self.interventions: Counter[int] = Counter()
         self.replans: Counter[int] = Counter()
         self.released: set[int] = set()
@@ -160,16 +175,20 @@ class Supervisor:
         # A car never seen cannot drive (its client needs poses): it keeps its plan until seen.
         seen = np.isfinite(self.t_seen)
         hold = seen & (~fresh | bad_mode | ~status_ok)
-        # Re-plan a car that lags (or leads) its command from its measured state.
+        # A car that lags (or leads) its command restarts from its measured state; when it is
+        # not held, or a held car may go again, it is re-planned below.
         lag = self.s_ref - self.s_meas
         off = fresh & (np.abs(lag) > r.lag_reset_m) & ~hum
-        for i in np.flatnonzero(off & ~self.replanning).tolist():
-            self.replans[self.ids[i]] += 1
-            self._event(t, i, "replan", f"{lag[i]:+.2f} m from its command: from where it stands")
-        self.replanning = off | (self.replanning & hold)
+        resume = fresh & self._held & ~hold & ~hum
+        self._held = hold.copy()
+        lags = off & ~self._lagging  # once per episode: a car lagging on and on is re-planned once
+        self._lagging = off | (self._lagging & hold)
         self.s_ref = np.where(off, self.s_meas, self.s_ref)
         self.v_ref = np.where(off, np.minimum(np.maximum(self.v_meas, 0.0), self.v_ref), self.v_ref)
         self.on_plan &= ~off & ~hold
+        self.replan_kept += len(self.overrides.expire(t))
+        if hold.any():
+            self.overrides.drop(np.flatnonzero(hold))
         last_any = np.maximum(pstamp, status_at)
         gone = np.isfinite(last_any) & (now - last_any > r.release_s)
         for i in np.flatnonzero(gone).tolist():
@@ -177,9 +196,6 @@ class Supervisor:
                 self.released.add(self.ids[i])
                 self._event(t, i, "release", f"unseen for {r.release_s:g} s: no longer kept clear")
         trusted = fresh & ~hold & (np.abs(lag) <= r.lag_reset_m)
-        # The plan from each car's own (delayed) time.
-        t_row_us = np.rint((t - self.delay) * 1e6).astype(np.int64)
-        sp, vp = self.plan(t_row_us[:, None] + self.grid_us[None, :], None)
         # Where each car is (last seen when stale) and where it will be over the horizon.
         pos = np.where(fresh, self.s_meas, self.s_seen)
         disp = np.where(trusted[:, None], self.prev_s - self.prev_s[:, :1], 0.0)
@@ -190,7 +206,21 @@ class Supervisor:
             vel[hum] = v_h[:, None]
         alive = ~gone
         s_lead, v_lead, leader = self.ahead.find(pos, disp, vel, alive, r.lookahead_m)
-        motion = (self.delay, self.v_seen, self.v_ref, self.prev_s, self.prev_v, self.on_plan)
+        self._pending = (self._pending | lags | resume) & fresh & ~hold & alive
+        new: list[int] = []
+        if self._pending.any():
+            again = np.flatnonzero(self._pending)[:_ROOTS_PER_TICK]
+            self._pending[again] = False
+            new = self._replan(t, again, pos, leader, s_lead[:, 0], trusted, hold)
+        # The plan (or re-planned profile) from each car's own (delayed) time.
+        t_us = round(t * 1e6)
+        sp, vp = self._now_plan(None, t_us + self.grid_us[None, :])
+        if new:  # the cars behind see the new profiles now, not a tick late
+            disp[new] = sp[new] - sp[new, :1]
+            vel[new] = vp[new]
+            s_lead, v_lead, leader = self.ahead.find(pos, disp, vel, alive, r.lookahead_m)
+        following = self.on_plan & ~self.overrides.mask(self.n)  # profiles: seen by their horizon
+        motion = (self.delay, self.v_seen, self.v_ref, self.prev_s, self.prev_v, following)
         v_now = np.where(fresh, self.v_meas, self.v_seen)
         s_stop, release, zone_why = self.zones.step(
             t, pos, alive, fresh, trusted, motion, self.inverse, dt, hum, v_now
@@ -226,7 +256,8 @@ class Supervisor:
         changed = np.any(np.abs(s_out - sp) > _TOL, axis=1) | np.any(
             np.abs(v_out - vp) > _V_TOL, axis=1
         )
-        self._log_reasons(
+        log_reasons(
+            self,
             t,
             plan_ok | hum,  # a person is never held by the supervisor: nothing to log
             hold,
@@ -246,6 +277,7 @@ class Supervisor:
         moved = ~plan_ok
         if np.any(moved):
             idx = np.flatnonzero(moved)
+            self.overrides.drop(idx)  # held off its profile: it follows its shifted plan
             t_plan = self.plan_time(idx, s_next[idx])
             self.delay[idx] = np.maximum(0.0, (t + tau) - t_plan)
             sp1, vp1 = self._plan_at(t + tau, idx)
@@ -265,8 +297,63 @@ class Supervisor:
         return s_out, v_out
 
     def _plan_at(self, t: float, rows: IntArray) -> tuple[FloatArray, FloatArray]:
-        t_us = np.rint((t - self.delay[rows]) * 1e6).astype(np.int64)[:, None]
-        return self.plan(t_us, rows)
+        return self._now_plan(rows, np.full((rows.size, 1), round(t * 1e6), dtype=np.int64))
+
+    def _now_plan(self, rows: IntArray | None, t_us: IntArray) -> tuple[FloatArray, FloatArray]:
+        """m, m/s: what each row (None: all) is to do at experiment times ``t_us`` (µs, (rows,
+        k) or (1, k)): its re-planned profile before its end, else its plan at its own time."""
+        d = self.delay if rows is None else self.delay[rows]
+        t_own = t_us - np.rint(d * 1e6).astype(np.int64)[:, None]
+        s, v = self.plan(t_own, rows)
+        if self.overrides.active:
+            self.overrides.lay_over(rows, np.broadcast_to(t_us, t_own.shape), s, v)
+        return s, v
+
+    def _replan(
+        self,
+        t: float,
+        rows: IntArray,
+        pos: FloatArray,
+        leader: IntArray,
+        lead_at: FloatArray,
+        trusted: npt.NDArray[np.bool_],
+        hold: npt.NDArray[np.bool_],
+    ) -> list[int]:
+        """Re-plan ``rows`` from their measured states, and the cars that depend on them; the
+        rows that got a closed-form profile."""
+        view = FleetView(
+            t,
+            pos,
+            self.s_ref,
+            self.v_ref,
+            leader,
+            lead_at,
+            trusted,
+            self.on_plan,
+            hold,
+            self.human,
+            np.where(np.isfinite(self.t_seen), self.v_seen, 0.0),
+            self.prev_s,
+            self.prev_v,
+        )
+        # From its measured speed, no faster than it was told (a stale status reads high).
+        v0 = np.minimum(np.maximum(self.v_meas, 0.0), np.maximum(self.v_ref, 0.0))
+        starts = {i: (float(pos[i]), float(v0[i])) for i in rows.tolist()}
+        new = []
+        for i, got, why, _ in self.replanner.replan(view, starts, self._now_plan):
+            self.replans[self.ids[i]] += 1
+            self.on_plan[i] = True
+            if got is None:
+                self.overrides.active.pop(i, None)
+                self.on_plan[i] = False
+            else:
+                self.replan_profiles += 1
+                new.append(i)
+                self.delay[i] = got.delay
+                self.s_ref[i] = got.s0
+                self.v_ref[i] = got.profile.v(0.0)[0]
+            self._event(t, i, "replan", why)
+        return new
 
     def _measure(
         self,
@@ -294,56 +381,6 @@ class Supervisor:
         self.v_seen[sel] = self.v_meas[sel]
         self.t_seen[sel] = pstamp[sel]
 
-    def _log_reasons(
-        self,
-        t: float,
-        plan_ok: npt.NDArray[np.bool_],
-        hold: npt.NDArray[np.bool_],
-        changed: npt.NDArray[np.bool_],
-        fresh: npt.NDArray[np.bool_],
-        status_ok: npt.NDArray[np.bool_],
-        modes: IntArray,
-        zone_why: tuple[IntArray, IntArray],
-        leader: IntArray,
-        gap_first: npt.NDArray[np.bool_],
-    ) -> None:
-        """Count an intervention when a car starts being held, and log each change of reason."""
-        zp, zc = zone_why
-        work = ~plan_ok
-        bad = (modes == _FAULT) | (modes == _STOP)
-        cause = np.where(~fresh, _STALE, np.where(~status_ok, _NO_STATUS, _HELD))
-        cause[fresh & status_ok & bad] = _REPORTS
-        moved = work & ~hold & changed
-        gap = moved & (leader >= 0) & ((zp < 0) | gap_first)
-        zone = moved & ~gap & (zp >= 0)
-        # hold implies work: a held car is never on its plan.
-        kind = np.where(hold, _HOLD, np.where(gap, _GAP, np.where(zone, _ZONE, moved * _CATCH_UP)))
-        a = np.where(hold, cause, np.where(gap, leader, np.where(zone, zp, 0)))
-        b = np.where(hold & (cause == _REPORTS), modes, np.where(zone, zc, 0))
-        old = self._code
-        diff = np.flatnonzero((kind != old[0]) | (a != old[1]) | (b != old[2]))
-        if diff.size == 0:
-            return
-        code = np.stack([kind, a, b])
-        self._code[:, diff] = code[:, diff]
-        for i in diff.tolist():
-            kind_i, a_i, b_i = (int(x) for x in code[:, i])
-            why = ""
-            if kind_i == _HOLD:
-                why = "stop: " + _cause_text(a_i, b_i)
-            elif kind_i == _ZONE:
-                why = f"zone {self.map.entries[a_i].zone_id}: {self.ids[b_i]} first"
-            elif kind_i == _GAP:
-                why = f"gap to {self.ids[a_i]}"
-            elif kind_i == _CATCH_UP:
-                why = "catching up with its plan"
-            if why != self.reason[i]:
-                if why and not self.reason[i]:
-                    self.interventions[self.ids[i]] += 1
-                if why:
-                    self._event(t, i, "hold", why)
-                self.reason[i] = why
-
     def _event(self, t: float, i: int, kind: str, what: str) -> None:
         ev = {"t": round(t, 3), "vehicle_id": self.ids[i], "kind": kind, "what": what}
         self.events.append(ev)
@@ -353,25 +390,4 @@ class Supervisor:
 
     def report(self) -> dict[str, object]:
         """Interventions and re-plans per vehicle, and the latest events (JSON-serialisable)."""
-        return {
-            "vehicles": {
-                str(v): {
-                    "interventions": self.interventions[v],
-                    "replans": self.replans[v],
-                    "delay_s": round(float(self.delay[i]), 3),
-                    "holding": self.reason[i],
-                }
-                for i, v in enumerate(self.ids)
-            },
-            "released": sorted(self.released),
-            "events_total": self.events_total,
-            "events": list(self.events),
-        }
-
-
-def _cause_text(cause: int, mode: int) -> str:
-    if cause == _STALE:
-        return "pose stale"
-    if cause == _NO_STATUS:
-        return "no status"
-    return f"car reports {wire.Mode(mode).name}" if cause == _REPORTS else "held"
+        return report(self)
