@@ -61,15 +61,27 @@ class CarsAhead:
         self, roadmap: RoadMap, route: npt.NDArray[np.intp], look_back: FloatArray
     ) -> None:
         self.route = route
-        self._uniform = bool(np.all(look_back == look_back.flat[0]))
-        self._look_back = float(look_back.flat[0])
-        self._look_back_rows = look_back[route]
-        """m, (rows, routes a): how far past a split each row counts on route a"""
-        self._cols = np.arange(look_back.shape[1])[None, :]
+        n_r = len(roadmap.routes)
+        # (routes b, routes a, k): where route b leaves route a, on b and on a (nan: padding),
+        # and each row's look-back there.
+        k_max = max([1] + [len(roadmap.splits[b][a]) for b in range(n_r) for a in range(n_r)])
+        split_b = np.full((n_r, n_r, k_max), np.nan)
+        split_a = np.full((n_r, n_r, k_max), np.nan)
+        for b in range(n_r):
+            for a in range(n_r):
+                sp = roadmap.splits[b][a]
+                split_b[b, a, : len(sp)] = sp[:, 0]
+                split_a[b, a, : len(sp)] = sp[:, 1]
+        self._split_b = split_b[route]
+        """m, (rows, routes a, k): where each row's route leaves route a"""
+        self._split_a = split_a[route]
+        """m, (rows, routes a, k): the same places on route a"""
+        self._look_back_rows = np.asarray(look_back, dtype=np.float64)[route][:, :, None]
+        """m, (rows, routes a, 1): how far past a split each row counts on route a"""
+        self._length_a = roadmap.length[None, :, None]
         self.n = n = route.size
         self._length = roadmap.length[route]
         """m, each row's route length"""
-        n_r = len(roadmap.routes)
         # Every route's segment starts in one increasing table, each route 1 m past the last.
         base, at = [], 0.0
         for r in range(n_r):
@@ -94,16 +106,15 @@ class CarsAhead:
         return self._on[k] + (wrapped - self._local[k])[:, None]
 
     def _past_splits(self, wrapped: FloatArray, length: FloatArray) -> FloatArray:
-        """m, (rows, routes a): where each row counts on route a after turning off it (nan when
-        it is farther past the split than it counts, or never was on a)."""
-        if self._uniform:
-            g = self._look_back
-            return self._on_routes(np.mod(wrapped - g, length)) + g
-        g_a = self._look_back_rows
-        w = np.mod(wrapped[:, None] - g_a, length[:, None])
-        k = np.searchsorted(self._keys, w + self._base[:, None], side="right") - 1
-        k = np.clip(k, self._lo[:, None], self._hi[:, None])
-        return self._on[k, self._cols] + (w - self._local[k]) + g_a
+        """m, (rows, routes a): where each row counts on route a after turning off it: where it
+        left a plus how far it has come since (nan when it is farther past the split than it
+        counts, or never was on a)."""
+        since = np.mod(wrapped[:, None, None] - self._split_b, length[:, None, None])
+        since = np.where(since < self._look_back_rows, since, np.nan)
+        at = np.mod(self._split_a + since, self._length_a)
+        # The nearest split behind the row (nan where none is near).
+        k = np.argmin(np.where(np.isnan(since), np.inf, since), axis=2)
+        return np.take_along_axis(at, k[:, :, None], axis=2)[:, :, 0]
 
     def find(
         self, pos: FloatArray, disp: FloatArray, vel: FloatArray, alive: BoolArray, lookahead: float

@@ -61,6 +61,22 @@ class RoadMap:
                 where = {sid: self.starts[a][k] for k, sid in enumerate(ids_a)}
                 row.append(np.array([where.get(sid, np.nan) for sid in ids_b]))
             self.on_other.append(row)
+        # splits[b][a]: (k, 2) where each stretch of road route b shares with route a ends, as
+        # (m on b, m on a): where b leaves a.
+        self.splits: list[list[FloatArray]] = []
+        for b in range(len(seg_ids)):
+            ends_b = np.append(self.starts[b][1:], self.length[b])
+            row_s: list[FloatArray] = []
+            for a in range(len(seg_ids)):
+                on = self.on_other[b][a]
+                shared = np.isfinite(on)
+                last = np.flatnonzero(shared & ~np.roll(shared, -1) & (a != b))
+                row_s.append(
+                    np.array(
+                        [(ends_b[k], on[k] + ends_b[k] - self.starts[b][k]) for k in last]
+                    ).reshape(-1, 2)
+                )
+            self.splits.append(row_s)
         self.shares = [
             [bool(np.any(np.isfinite(self.on_other[b][a]))) for a in range(len(self.routes))]
             for b in range(len(self.routes))
@@ -107,6 +123,18 @@ class RoadMap:
             return s_b
         k = self.segment_of(route_b, s_b)
         return self.on_other[route_b][route_a][k] + (s_b - self.starts[route_b][k])
+
+    def past_split(self, route_b: int, route_a: int, s_b: FloatArray, reach: float) -> FloatArray:
+        """m, positions ``s_b`` (wrapped) on route b less than ``reach`` past where b leaves
+        route a, as positions on route a continued past the split (wrapped; nan elsewhere)."""
+        out = np.full(s_b.shape, np.nan)
+        since = np.full(s_b.shape, reach)
+        for split_b, split_a in self.splits[route_b][route_a].tolist():
+            d = np.mod(s_b - split_b, self.length[route_b])
+            nearer = d < since  # the nearest split behind each position
+            out = np.where(nearer, np.mod(split_a + d, self.length[route_a]), out)
+            since = np.where(nearer, d, since)
+        return out
 
     def wrap(self, route: int, s: FloatArray) -> FloatArray:
         """m, positions wrapped into [0, length) of ``route``."""

@@ -66,3 +66,37 @@ def test_a_car_just_past_a_shallow_split_still_holds_the_follower(past: float, h
     else:
         assert leader[1] == -1 and np.all(np.isinf(s_lead[1]))
     assert leader[0] == -1  # the follower is behind it, never ahead
+
+
+@pytest.mark.parametrize(
+    ("past", "held"), [(0.05, True), (0.20, True), (0.60, True), (0.80, False)]
+)
+def test_past_a_split_after_a_shared_stretch_shorter_than_the_look_back(
+    past: float, held: bool
+) -> None:
+    # The corridor's ramp b shares only a_b (0.5 m) with the main road a, and a car on a keeps
+    # its body over b's lane for 0.73 m past where a leaves a_b: a car that stopped there holds
+    # the car behind it on b from the split on, not only once it is 0.23 m past it.
+    sc = load_scenario(ROOT / "scenarios" / "corridor.yaml")
+    m, rules = fleet_for(sc)
+    a, b = m.index["a"], m.index["b"]
+    lb = split_look_back(m, rules.gamma, rules.car_length, rules.car_width)
+    assert lb[a, b] == pytest.approx(0.73, abs=0.02)
+    split_a = float(
+        sc.routes["a"].offsets[[g.id for g in sc.routes["a"].segments].index("a_b") + 1]
+    )
+    split_b = float(
+        sc.routes["b"].offsets[[g.id for g in sc.routes["b"].segments].index("a_b") + 1]
+    )
+    ahead = CarsAhead(m, np.array([a, b], dtype=np.intp), lb)
+    pos = np.array([split_a + past, split_b - 0.15])
+    k = 41
+    s_lead, _, leader = ahead.find(
+        pos, np.zeros((2, k)), np.zeros((2, k)), np.ones(2, dtype=bool), rules.lookahead_m
+    )
+    if held:
+        assert leader[1] == 0
+        assert s_lead[1, 0] == pytest.approx(pos[1] + 0.15 + past, abs=1e-9)
+    else:
+        assert leader[1] == -1
+    assert leader[0] == -1
