@@ -4,7 +4,8 @@ poses onto routes. Built once from the routes and zones; pure numpy per tick.
 
 Two routes share a stretch of road where they run over the same segment (the same segment id):
 a car there is on both routes, at the same offset into the segment. Two crossings of a zone
-conflict unless they are the same road (their entry lies on a shared segment at the same place).
+conflict unless they are the same road (their entry, and the road 0.5 m before it, lie on a shared
+segment at the same place).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ IntArray = npt.NDArray[np.intp]
 
 _SAME_PLACE = 0.01  # m: two crossings' entries this close on a shared segment are one road
 _TABLE_STEP = 0.01  # m between the tabulated points of a route
+_SAME_APPROACH = 0.5  # m upstream of two entries that must be shared road too for one road
 
 
 @dataclass(frozen=True)
@@ -106,11 +108,16 @@ class RoadMap:
     def _same_road(self, a: ZoneEntry, b: ZoneEntry) -> bool:
         if a.route == b.route:
             return True
-        s_on_b = self.map_to(a.route, b.route, np.array([a.s]))[0]
-        if not np.isfinite(s_on_b):
+        # One road only if it is one road into the zone too: where two roads merge right at the
+        # zone's entry, their cars meet there.
+        s_a = np.mod(np.array([a.s, a.s - _SAME_APPROACH]), self.length[a.route])
+        s_on_b = self.map_to(a.route, b.route, s_a)
+        if not np.all(np.isfinite(s_on_b)):
             return False
-        d = (s_on_b - b.s + 0.5 * self.length[b.route]) % self.length[b.route]
-        return bool(abs(d - 0.5 * self.length[b.route]) < _SAME_PLACE)
+        ref = np.array([b.s, b.s - _SAME_APPROACH])
+        span = self.length[b.route]
+        d = (s_on_b - ref + 0.5 * span) % span
+        return bool(np.all(np.abs(d - 0.5 * span) < _SAME_PLACE))
 
     def segment_of(self, route: int, s_wrapped: FloatArray) -> IntArray:
         """Segment index of each wrapped position on ``route``."""

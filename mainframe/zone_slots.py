@@ -1,7 +1,9 @@
 """The fleet supervisor's conflict-zone rule: which car may enter which zone now, and where a car
 that may not must stop. Zones hold route positions (the planner's rule): a car is in a zone from
-its entry s to s + S. State: when each car reached each control zone, and who has been let in.
-Per tick: (entries × cars) and (waiting × approaching) numpy operations, no loop over zones."""
+its entry s to s + S, widened on each road to wherever its body can touch a body on a conflicting
+road (mainframe.zone_footprint). State: when each car reached each control zone, and who has
+been let in. Per tick: (entries × cars) and (waiting × approaching) numpy operations, no loop over
+zones."""
 
 from __future__ import annotations
 
@@ -10,9 +12,11 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from mainframe.cars_ahead import split_look_back
 from mainframe.fleet_rules import SupervisorRules
 from mainframe.plan_inverse import PlanInverse
 from mainframe.roadmap import RoadMap
+from mainframe.zone_footprint import body_extents
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -33,16 +37,17 @@ class ZoneSlots:
         self.n = route.size
         entries = roadmap.entries
         self.n_e = len(entries)
-        # A zone too short to hold two crossing bodies apart by route positions alone is
-        # widened to half a car length plus half a width on either side of its middle.
-        reach = 0.5 * (rules.car_length + rules.car_width)
-        pad = np.array([max(0.0, reach - 0.5 * e.length) for e in entries])
+        # Each crossing's stretch reaches over every position at which a body on it can touch
+        # one on a conflicting road (mainframe.zone_footprint): for a short zone or a shallow
+        # merge that is more than the zone's own [s, s + S).
+        look_back = split_look_back(roadmap, rules.gamma, rules.car_length, rules.car_width)
+        lo, hi = body_extents(roadmap, rules.gamma, rules.car_length, rules.car_width, look_back)
         e_route = np.array([e.route for e in entries], dtype=np.intp)
-        self._start = (np.array([e.s for e in entries]) - pad)[:, None]
+        self._start = (np.array([e.s for e in entries]) + lo)[:, None]
         self._route_len = roadmap.length[e_route][:, None]
         self._on_route = route[None, :] == e_route[:, None]
-        self.zone_len = np.array([e.length for e in entries])[:, None] + 2 * pad[:, None]
-        """m, (entries, 1): each entry's zone length along its route, widened"""
+        self.zone_len = (hi - lo)[:, None]
+        """m, (entries, 1): each entry's stretch along its route, widened"""
         self._control = np.array([e.control_length for e in entries])[:, None]
         self.reset()
 
