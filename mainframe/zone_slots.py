@@ -57,6 +57,10 @@ class ZoneSlots:
         """s, experiment time each car reached each control zone (nan: not near it)"""
         self.granted = np.zeros((self.n_e, self.n), dtype=bool)
         """each car let into each zone"""
+        self.queue_key = np.full((self.n_e, self.n), np.nan)
+        """s, each car's place in the queue for each zone when the fleet runs without a plan:
+        its arrival, ties broken by how far it then was from the zone (nearer first); fixed
+        when it arrives, so a car held back never overtakes by creeping up to its line"""
 
     def step(
         self,
@@ -104,7 +108,10 @@ class ZoneSlots:
         approach = (rel >= -reach) & (rel < 0.0) & alive[None, :] & ~inside
         self.granted &= inside | approach
         self.arrival = np.where(approach | inside, self.arrival, np.nan)
-        self.arrival = np.where(approach & np.isnan(self.arrival), t, self.arrival)
+        arrived = approach & np.isnan(self.arrival)
+        self.arrival = np.where(arrived, t, self.arrival)
+        self.queue_key = np.where(approach | inside, self.queue_key, np.nan)
+        self.queue_key = np.where(arrived, t + 1e-6 * (-rel), self.queue_key)
         # Each car's planned entry into and exit from the zones near it (shifted by its delay):
         # what it will do when nothing holds it; a car not trusted to follow it never leaves.
         near = approach | inside
@@ -149,7 +156,7 @@ class ZoneSlots:
             trusted = trusted | hum
         t_out = np.where(trusted[None, :], t_out, _INF)
         # Slots: the planned entry time, or the arrival when live (first come, nearer first).
-        key = self.arrival + 1e-6 * (-rel) if r.live else t_in
+        key = self.queue_key if r.live else t_in
         key = np.where(approach, key, _INF)
         if hum.any() and v_now is not None:
             moving_h = hum & (v_now > 0.02)

@@ -1,5 +1,6 @@
 """The zone rule through the mainframe core, the fleet coordinated live (no plan): a car held
-for a zone waits clear of every place the rival's body passes."""
+for a zone waits clear of every place the rival's body passes, and keeps its place in the queue
+however near its line it creeps."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from mainframe.roadmap import RoadMap, ZoneEntry
 
 ROOT = Path(__file__).parents[2]
 CORRIDOR = ROOT / "scenarios" / "corridor.yaml"
+TWO_LOOPS = ROOT / "tests" / "cityspec" / "data" / "two_loops.yaml"
 
 
 def corners(x: float, y: float, th: float) -> np.ndarray:
@@ -119,3 +121,17 @@ def test_a_car_held_before_a_merge_stands_clear_of_the_ramp_car_s_way_in() -> No
     for sb in np.arange(m1_b.s - 0.116, merge_b, 0.005):
         assert not overlap(held, corners(*route_b.pose_at(sb)))
     assert any(e["vehicle_id"] == 2 and e["what"] == "zone M1: 6 first" for e in events)
+
+
+def test_a_held_car_keeps_its_place_in_the_queue_as_it_creeps_up() -> None:
+    # Two loops, live: both cars are near x1 at the first tick (one arrival time). Car 3 on b
+    # is nearer (0.3 m) and stands; car 1 on a, 0.5 m off, comes up to its line. The tie was
+    # broken by the distance each tick, so car 1 took the slot once it was nearer than car 3.
+    sc = load_scenario(TWO_LOOPS)
+    m, _ = fleet_for(sc)
+    x1_a, x1_b = entry(m, "x1", "a"), entry(m, "x1", "b")
+    track, events = run_live(sc, {1: ("a", x1_a.s - 0.5, 0.28), 3: ("b", x1_b.s - 0.3, 0.0)}, 8.0)
+    assert max(track[1]) < x1_a.s - 0.1  # never into x1 while car 3 holds the earlier slot
+    assert track[1][-1] > x1_a.s - 0.2  # but up to its line
+    holds = [e["what"] for e in events if e["vehicle_id"] == 1]
+    assert holds and all(w == "zone x1: 3 first" for w in holds)
