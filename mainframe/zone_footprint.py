@@ -31,6 +31,7 @@ TRACK_MARGIN = 0.02
 """m added on every side of a body: tracking error and heading error at testbed scale"""
 _STEP = 0.01  # m between sampled positions
 _MIN_REACH = 0.5  # m sampled beyond a zone on either side, at least
+_MAX_REACH = 8.0  # m sampled beyond a zone at most (bodies touching that far out: not a zone)
 _SPLIT_REACH = 5.0  # m past a split within which two cars that left it count as ordered
 
 
@@ -43,46 +44,68 @@ def body_extents(
     entries = roadmap.entries
     lo = np.zeros(len(entries))
     hi = np.array([e.length for e in entries])
-    half_l = 0.5 * length + TRACK_MARGIN
-    half_w = 0.5 * width + TRACK_MARGIN
-    reach2 = 4.0 * (half_l**2 + half_w**2)  # centres farther apart than two half diagonals
-    samples = [_samples(roadmap, p) for p in range(len(entries))]
     for p, q in zip(*np.nonzero(np.triu(roadmap.conflict)), strict=True):
-        ep, eq = entries[p], entries[q]
-        u_p, x_p, y_p, th_p = samples[p]
-        u_q, x_q, y_q, th_q = samples[q]
-        dx = x_q[None, :] - x_p[:, None]
-        dy = y_q[None, :] - y_p[:, None]
-        near = dx * dx + dy * dy < reach2
-        ip, iq = np.nonzero(near)
-        if ip.size == 0:
-            continue
-        touch = _rectangles_touch(dx[ip, iq], dy[ip, iq], th_p[ip], th_q[iq], half_l, half_w)
-        s_p = np.mod(ep.s + u_p[ip], roadmap.length[ep.route])
-        s_q = np.mod(eq.s + u_q[iq], roadmap.length[eq.route])
-        gap_kept = _within_gap(roadmap, ep.route, s_p, eq.route, s_q, gamma, look_back)
-        gap_kept |= _within_gap(roadmap, eq.route, s_q, ep.route, s_p, gamma, look_back)
-        # Past the zone on both roads, after their shared stretch: they left it in order.
-        downstream = (u_p[ip] >= ep.length) & (u_q[iq] >= eq.length)
-        gap_kept |= downstream & _past_same_split(roadmap, ep.route, s_p, eq.route, s_q)
-        hit = touch & ~gap_kept
-        if not np.any(hit):
-            continue
-        lo[p] = min(lo[p], float(u_p[ip[hit]].min()))
-        hi[p] = max(hi[p], float(u_p[ip[hit]].max()) + _STEP)
-        lo[q] = min(lo[q], float(u_q[iq[hit]].min()))
-        hi[q] = max(hi[q], float(u_q[iq[hit]].max()) + _STEP)
+        reach = max(entries[p].control_length, entries[q].control_length, _MIN_REACH)
+        while True:
+            hit_p, hit_q, edge = _touching(roadmap, p, q, reach, gamma, length, width, look_back)
+            # Bodies still touch where the sampling ends: sample farther (a very shallow merge).
+            if not edge or reach >= _MAX_REACH:
+                break
+            reach *= 2.0
+        for k, hit in ((p, hit_p), (q, hit_q)):
+            if hit.size:
+                lo[k] = min(lo[k], float(hit.min()))
+                hi[k] = max(hi[k], float(hit.max()) + _STEP)
     return lo, hi
 
 
-def _samples(roadmap: RoadMap, p: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Offsets from the entry's s (m) around the zone, and the path's x, y (m), heading (rad)."""
+def _touching(
+    roadmap: RoadMap,
+    p: int,
+    q: int,
+    reach: float,
+    gamma: float,
+    length: float,
+    width: float,
+    look_back: FloatArray,
+) -> tuple[FloatArray, FloatArray, bool]:
+    """m, the offsets from each entry's s at which a body on p touches one on q (sampled up to
+    ``reach`` beyond the zone), and whether some of them lie at the end of the sampling."""
+    ep, eq = roadmap.entries[p], roadmap.entries[q]
+    half_l = 0.5 * length + TRACK_MARGIN
+    half_w = 0.5 * width + TRACK_MARGIN
+    reach2 = 4.0 * (half_l**2 + half_w**2)  # centres farther apart than two half diagonals
+    u_p, x_p, y_p, th_p = _samples(roadmap, p, reach)
+    u_q, x_q, y_q, th_q = _samples(roadmap, q, reach)
+    dx = x_q[None, :] - x_p[:, None]
+    dy = y_q[None, :] - y_p[:, None]
+    ip, iq = np.nonzero(dx * dx + dy * dy < reach2)
+    touch = _rectangles_touch(dx[ip, iq], dy[ip, iq], th_p[ip], th_q[iq], half_l, half_w)
+    s_p = np.mod(ep.s + u_p[ip], roadmap.length[ep.route])
+    s_q = np.mod(eq.s + u_q[iq], roadmap.length[eq.route])
+    gap_kept = _within_gap(roadmap, ep.route, s_p, eq.route, s_q, gamma, look_back)
+    gap_kept |= _within_gap(roadmap, eq.route, s_q, ep.route, s_p, gamma, look_back)
+    # Past the zone on both roads, after their shared stretch: they left it in order.
+    downstream = (u_p[ip] >= ep.length) & (u_q[iq] >= eq.length)
+    gap_kept |= downstream & _past_same_split(roadmap, ep.route, s_p, eq.route, s_q)
+    hit = touch & ~gap_kept
+    hp, hq = u_p[ip[hit]], u_q[iq[hit]]
+    edge = bool(
+        hit.any()
+        and (hp.min() <= u_p[1] or hp.max() >= u_p[-2] or hq.min() <= u_q[1] or hq.max() >= u_q[-2])
+    )
+    return hp, hq, edge
+
+
+def _samples(
+    roadmap: RoadMap, p: int, reach: float
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Offsets from the entry's s (m) up to ``reach`` around the zone, and the path's x, y
+    (m), heading (rad) there."""
     e = roadmap.entries[p]
     route_len = float(roadmap.length[e.route])
-    reach = max(e.control_length, _MIN_REACH)
     # Never so far that the sampled stretch laps the route.
-    back = min(reach, 0.5 * (route_len - e.length))
-    ahead = min(reach, 0.5 * (route_len - e.length))
+    back = ahead = min(reach, 0.5 * (route_len - e.length))
     u = np.arange(-back, e.length + ahead + 0.5 * _STEP, _STEP)
     s = np.mod(e.s + u, route_len)
     x, y, th = roadmap.routes[e.route].poses(np.minimum(s, np.nextafter(route_len, 0.0)))

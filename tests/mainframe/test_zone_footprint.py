@@ -49,20 +49,20 @@ def merge_map(alpha: float, radius: float, d_main: float, d_ramp: float, extra: 
     ``extra`` past it on both."""
     shared = Line("sh", (0.0, 0.0), (4.0, 0.0))
     main = Route(
-        "m", [Line("m0", (-4.0, 0.0), (0.0, 0.0)), shared, Line("m2", (4.0, 0.0), (8.0, 0.0))]
+        "m", [Line("m0", (-8.0, 0.0), (0.0, 0.0)), shared, Line("m2", (4.0, 0.0), (8.0, 0.0))]
     )
     arc = Arc("r1", (0.0, -radius), radius, math.pi / 2 + alpha, -alpha)
     x0, y0 = arc.start_point
-    lead = Line("r0", (x0 - 3.0 * math.cos(alpha), y0 - 3.0 * math.sin(alpha)), (x0, y0))
+    lead = Line("r0", (x0 - 6.0 * math.cos(alpha), y0 - 6.0 * math.sin(alpha)), (x0, y0))
     ramp = Route("r", [lead, arc, shared, Line("r2", (4.0, 0.0), (6.0, 3.0))])
-    merge_r = 3.0 + arc.length
+    merge_r = 6.0 + arc.length
     zone = ConflictZone(
         "M",
         "merge",
         0.75,
         1.8,
         (
-            Crossing("m", 4.0 - d_main, d_main + extra, 1.8),
+            Crossing("m", 8.0 - d_main, d_main + extra, 1.8),
             Crossing("r", merge_r - d_ramp, d_ramp + extra, 1.8),
         ),
     )
@@ -74,7 +74,7 @@ def assert_bodies_apart(m: RoadMap, lo: np.ndarray, hi: np.ndarray) -> int:
     stretches, except pairs the gap rule keeps apart (one on the shared road less than γ ahead
     of the other). Returns how many touching pairs were found."""
     e_m, e_r = m.entries
-    merge = {e_m.route: 4.0, e_r.route: float(m.routes[e_r.route].offsets[2])}
+    merge = {e_m.route: 8.0, e_r.route: float(m.routes[e_r.route].offsets[2])}
     grid = {}
     for e, a, b in ((e_m, lo[0], hi[0]), (e_r, lo[1], hi[1])):
         s = np.arange(e.s + a - 1.0, e.s + b + 0.6, 0.01)
@@ -119,9 +119,17 @@ def test_a_tangent_ramp_stretch_widens_to_where_the_bodies_part() -> None:
         assert_bodies_apart(m, np.zeros(2), hi)
 
 
+def test_a_very_shallow_merge_is_sampled_as_far_as_the_bodies_touch() -> None:
+    # 5° on a 30 m arc: the ramp is within a body's width of the main road for some 3 m.
+    m = merge_map(math.radians(5), 30.0, 0.3, 0.3, 0.45)
+    lo, hi = extents(m)
+    assert np.all(lo < -1.8)  # beyond the 1.8 m control zone
+    assert_bodies_apart(m, lo, hi)
+
+
 @settings(max_examples=40, deadline=None)
 @given(
-    alpha=st.floats(math.radians(12), math.radians(100)),
+    alpha=st.floats(math.radians(5), math.radians(100)),
     radius=st.floats(0.4, 3.0),
     d_main=st.floats(0.0, 0.6),
     d_ramp=st.floats(0.0, 0.6),
