@@ -119,6 +119,16 @@ def test_a_tangent_ramp_stretch_widens_to_where_the_bodies_part() -> None:
         assert_bodies_apart(m, np.zeros(2), hi)
 
 
+def test_a_merge_zone_that_begins_at_the_merge_point_still_coordinates_both_roads() -> None:
+    # Both crossings start where the roads join: on the shared segment at the same place, but
+    # they are two roads into the zone, and their cars meet just before it.
+    m = merge_map(math.pi / 2, 0.5, 0.0, 0.0, 0.45)
+    assert m.conflict[0, 1] and m.conflict[1, 0]
+    lo, hi = extents(m)
+    assert np.all(lo < -0.4)
+    assert_bodies_apart(m, lo, hi)
+
+
 def test_a_very_shallow_merge_is_sampled_as_far_as_the_bodies_touch() -> None:
     # 5° on a 30 m arc: the ramp is within a body's width of the main road for some 3 m.
     m = merge_map(math.radians(5), 30.0, 0.3, 0.3, 0.45)
