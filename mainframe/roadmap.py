@@ -4,7 +4,8 @@ poses onto routes. Built once from the routes and zones; pure numpy per tick.
 
 Two routes share a stretch of road where they run over the same segment (the same segment id):
 a car there is on both routes, at the same offset into the segment. Two crossings of a zone
-conflict unless they are the same road (their entry lies on a shared segment at the same place).
+conflict unless they are the same road (their entry, and the road 0.5 m before it, lie on a shared
+segment at the same place).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ IntArray = npt.NDArray[np.intp]
 
 _SAME_PLACE = 0.01  # m: two crossings' entries this close on a shared segment are one road
 _TABLE_STEP = 0.01  # m between the tabulated points of a route
+_SAME_APPROACH = 0.5  # m upstream of two entries that must be shared road too for one road
 
 
 @dataclass(frozen=True)
@@ -61,6 +63,22 @@ class RoadMap:
                 where = {sid: self.starts[a][k] for k, sid in enumerate(ids_a)}
                 row.append(np.array([where.get(sid, np.nan) for sid in ids_b]))
             self.on_other.append(row)
+        # splits[b][a]: (k, 2) where each stretch of road route b shares with route a ends, as
+        # (m on b, m on a): where b leaves a.
+        self.splits: list[list[FloatArray]] = []
+        for b in range(len(seg_ids)):
+            ends_b = np.append(self.starts[b][1:], self.length[b])
+            row_s: list[FloatArray] = []
+            for a in range(len(seg_ids)):
+                on = self.on_other[b][a]
+                shared = np.isfinite(on)
+                last = np.flatnonzero(shared & ~np.roll(shared, -1) & (a != b))
+                row_s.append(
+                    np.array(
+                        [(ends_b[k], on[k] + ends_b[k] - self.starts[b][k]) for k in last]
+                    ).reshape(-1, 2)
+                )
+            self.splits.append(row_s)
         self.shares = [
             [bool(np.any(np.isfinite(self.on_other[b][a]))) for a in range(len(self.routes))]
             for b in range(len(self.routes))
@@ -90,11 +108,16 @@ class RoadMap:
     def _same_road(self, a: ZoneEntry, b: ZoneEntry) -> bool:
         if a.route == b.route:
             return True
-        s_on_b = self.map_to(a.route, b.route, np.array([a.s]))[0]
-        if not np.isfinite(s_on_b):
+        # One road only if it is one road into the zone too: where two roads merge right at the
+        # zone's entry, their cars meet there.
+        s_a = np.mod(np.array([a.s, a.s - _SAME_APPROACH]), self.length[a.route])
+        s_on_b = self.map_to(a.route, b.route, s_a)
+        if not np.all(np.isfinite(s_on_b)):
             return False
-        d = (s_on_b - b.s + 0.5 * self.length[b.route]) % self.length[b.route]
-        return bool(abs(d - 0.5 * self.length[b.route]) < _SAME_PLACE)
+        ref = np.array([b.s, b.s - _SAME_APPROACH])
+        span = self.length[b.route]
+        d = (s_on_b - ref + 0.5 * span) % span
+        return bool(np.all(np.abs(d - 0.5 * span) < _SAME_PLACE))
 
     def segment_of(self, route: int, s_wrapped: FloatArray) -> IntArray:
         """Segment index of each wrapped position on ``route``."""
@@ -107,6 +130,18 @@ class RoadMap:
             return s_b
         k = self.segment_of(route_b, s_b)
         return self.on_other[route_b][route_a][k] + (s_b - self.starts[route_b][k])
+
+    def past_split(self, route_b: int, route_a: int, s_b: FloatArray, reach: float) -> FloatArray:
+        """m, positions ``s_b`` (wrapped) on route b less than ``reach`` past where b leaves
+        route a, as positions on route a continued past the split (wrapped; nan elsewhere)."""
+        out = np.full(s_b.shape, np.nan)
+        since = np.full(s_b.shape, reach)
+        for split_b, split_a in self.splits[route_b][route_a].tolist():
+            d = np.mod(s_b - split_b, self.length[route_b])
+            nearer = d < since  # the nearest split behind each position
+            out = np.where(nearer, np.mod(split_a + d, self.length[route_a]), out)
+            since = np.where(nearer, d, since)
+        return out
 
     def wrap(self, route: int, s: FloatArray) -> FloatArray:
         """m, positions wrapped into [0, length) of ``route``."""
