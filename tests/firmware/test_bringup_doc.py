@@ -227,14 +227,21 @@ def test_bringup_walkthrough(
     procs.start("cav_client.cli", "--config", str(cav_cfg), stderr=subprocess.DEVNULL)
     ran.append("udssc-mainframe ctl status")
 
+    # ctl status's columns: id, route, link, driver, age s, loss %, mode, soc %, batt V, lat mm,
+    # along mm, ... (a car's row splits into one word per column up to there)
+    link, mode, lat, along = 2, 6, 9, 10
+
     def row() -> list[str]:
         rc, out = _ctl(mf_cfg, "status")
         lines = out.splitlines()
-        return lines[2].split() if rc == 0 and len(lines) > 2 else []
+        if rc != 0 or len(lines) <= 2:
+            return []
+        assert lines[1].split()[:4] == ["id", "route", "link", "driver"], lines[1]
+        return lines[2].split()
 
-    _wait(lambda: row()[2:3] == ["up"], 30.0, "car 1's link up")
-    _wait(lambda: row()[8:9] != ["-"], 10.0, "a lateral error")
-    lat_mm, along_mm = float(row()[8]), float(row()[9])
+    _wait(lambda: row()[link : link + 1] == ["up"], 30.0, "car 1's link up")
+    _wait(lambda: row()[lat : lat + 1] != ["-"], 10.0, "a lateral error")
+    lat_mm, along_mm = float(row()[lat]), float(row()[along])
     assert abs(lat_mm) < 5.0 and abs(along_mm) < 5.0  # on its mark: the frames agree
 
     # 6. preflight
@@ -259,9 +266,9 @@ def test_bringup_walkthrough(
     ran.append("udssc-mainframe ctl start")
     rc, out = _ctl(mf_cfg, "start")
     assert rc == 0, out
-    _wait(lambda: row()[5:6] == ["run"], 10.0, "car 1 in run")
+    _wait(lambda: row()[mode : mode + 1] == ["run"], 10.0, "car 1 in run")
     time.sleep(3.0)
-    moved = float(row()[9])
+    moved = float(row()[along])
     assert abs(moved) < 60.0  # along-track error in mm while it drives the profile
     ran.append("udssc-mainframe ctl stop")
     rc, out = _ctl(mf_cfg, "stop")

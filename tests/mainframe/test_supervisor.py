@@ -242,11 +242,12 @@ def test_a_re_planned_car_enters_a_zone_at_the_earliest_free_slot(scenario: Scen
     e_a = next(k for k, e in enumerate(m.entries) if e.zone_id == "x1" and e.route == 0)
     e_b = next(k for k, e in enumerate(m.entries) if e.zone_id == "x1" and e.route == 1)
     x1_a, x1_b = m.entries[e_a], m.entries[e_b]
-    # Car 1 stands 0.45 m before x1 on loop a (FAULT) while car 3 crawls into x1 on loop b at
+    # Car 1 stands 0.6 m before x1 on loop a (FAULT; from rest it needs about 0.36 m to reach
+    # the zone speed before x1's widened stretch) while car 3 crawls into x1 on loop b at
     # 0.05 m/s; car 1 may go again once car 3 is in the zone, 4 s before car 3 is out.
     mf = make_core(
         scenario,
-        {1: x1_a.s - 0.45, 2: x1_a.s + 1.5, 3: x1_b.s - 0.25},
+        {1: x1_a.s - 0.6, 2: x1_a.s + 1.5, 3: x1_b.s - 0.25},
         speeds={3: 0.05},
     )
     sup = mf.supervisor
