@@ -460,6 +460,11 @@ class EmulatedNano:
         if self._enabled:
             if self._boot + k * DT >= self._wd_deadline:
                 self._trip()
+            elif self._target == 0 and meas == 0:
+                # told to stand and standing: no residual integral (the firmware's rule)
+                self._integ = 0.0
+                self._pwm = 0
+                self._stall_ticks = 0
             else:
                 kp, ki_dt, kd_hz, lim = self._pid
                 e = self._target - meas

@@ -355,3 +355,23 @@ def test_battery_drops_over_two_hours() -> None:
     assert 7300 <= end.battery_mv <= start.battery_mv - 300
     assert end.soc_pct <= start.soc_pct - 25
     assert 0.35 < pi.nano.soc < 0.65
+
+
+def test_a_car_told_to_stand_keeps_no_drive_when_its_wheel_is_freed() -> None:
+    # A weak wheel (a slow fault, a hand on the car) winds the speed integrator up; the car is
+    # then told to stand and stands. When the wheel is freed it must not creep off.
+    pi = Pi()
+    pi.nano.external_wheel_speed = 0.12  # m/s, less than the 0.3 m/s asked for
+    pi.drive_for(0.6, Drive(300, 0, ENABLE))
+    assert pi.nano.motor_pwm > 0
+    pi.nano.external_wheel_speed = 0.0
+    tel = pi.telemetry(pi.drive_for(0.2, Drive(0, 0, ENABLE)))
+    assert tel[-1].motor_pwm == 0 and tel[-1].status & Status.ENABLED
+    pi.nano.external_wheel_speed = None  # freed
+    tel = pi.telemetry(pi.drive_for(0.5, Drive(0, 0, ENABLE)))
+    assert {t.motor_pwm for t in tel} == {0}
+    assert {t.wheel_speed_mm_s for t in tel} == {0}
+    assert tel[-1].encoder_count == tel[0].encoder_count
+    # asked to go again, it drives as before
+    tel = pi.telemetry(pi.drive_for(0.5, Drive(300, 0, ENABLE)))
+    assert tel[-1].motor_pwm > 0 and tel[-1].wheel_speed_mm_s > 200

@@ -263,6 +263,27 @@ def test_encoder_stall_stops_the_motor_until_cleared(nano_sim: Sim) -> None:
     assert tel.faults == 0 and tel.motor_pwm > 0 and tel.wheel_speed_mm_s > 100
 
 
+def test_a_car_told_to_stand_keeps_no_drive_when_its_wheel_is_freed(nano_sim: Sim) -> None:
+    # A blocked wheel (shorter than the stall check) winds the integrator up; told to stand
+    # and standing, the firmware must leave no drive that moves the car once the wheel is free.
+    sim = nano_sim()
+    assert _configure(sim, Configure(watchdog_ms=1000)).result == 0
+    sim.command("stall 1")
+    seq = _drive_for(sim, Drive(300, 0, ENABLE), 0.3)
+    tel = sim.telemetry(lambda t: t.drive_seq == seq)
+    assert tel.motor_pwm > 0 and tel.faults == 0
+    seq = _drive_for(sim, Drive(0, 0, ENABLE), 0.2)
+    tel = sim.telemetry(lambda t: t.drive_seq == seq)
+    assert tel.motor_pwm == 0 and tel.status & Status.ENABLED
+    sim.command("stall 0")
+    seq = _drive_for(sim, Drive(0, 0, ENABLE), 0.5)
+    tel = sim.telemetry(lambda t: t.drive_seq == seq)
+    assert tel.motor_pwm == 0 and tel.wheel_speed_mm_s == 0 and tel.faults == 0
+    seq = _drive_for(sim, Drive(300, 0, ENABLE), 0.5)
+    tel = sim.telemetry(lambda t: t.drive_seq == seq)
+    assert tel.motor_pwm > 0 and tel.wheel_speed_mm_s > 100
+
+
 def test_a_hang_resets_the_chip_through_the_hardware_watchdog(nano_sim: Sim) -> None:
     sim = nano_sim()
     assert _configure(sim, Configure(watchdog_ms=1000)).result == 0

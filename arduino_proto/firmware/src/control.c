@@ -158,7 +158,12 @@ void control_pid_tick(uint32_t now_ms)
             motor_set(0);
         return;
     }
-    int16_t pwm = pid_step(&pid, target_mm_s, meas_mm_s);
+    /* Told to stand and standing: no residual integral left to creep once the load drops. */
+    int16_t pwm = 0;
+    if (target_mm_s == 0 && meas_mm_s == 0)
+        pid_idle(&pid, meas_mm_s);
+    else
+        pwm = pid_step(&pid, target_mm_s, meas_mm_s);
     motor_set(pwm);
 
     /* |PWM| >= 100 for 100 ticks (500 ms) without one count: a blocked wheel or a dead encoder.
