@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from citysim.metrics import rectangles_overlap  # the sim's collision test, not the supervisor's
 from cityspec.scenario import ConflictZone, Crossing
 from cityspec.track import Arc, Line, Route
 from mainframe.cars_ahead import split_look_back
@@ -30,17 +31,6 @@ def corners(x: float, y: float, th: float) -> np.ndarray:
             for u, v in ((hl, hw), (-hl, hw), (-hl, -hw), (hl, -hw))
         ]
     )
-
-
-def overlap(a: np.ndarray, b: np.ndarray) -> bool:
-    for poly in (a, b):
-        for i in range(4):
-            edge = poly[(i + 1) % 4] - poly[i]
-            axis = np.array((-edge[1], edge[0]))
-            pa, pb = a @ axis, b @ axis
-            if pa.max() < pb.min() or pb.max() < pa.min():
-                return False
-    return True
 
 
 def merge_map(alpha: float, radius: float, d_main: float, d_ramp: float, extra: float) -> RoadMap:
@@ -94,7 +84,7 @@ def assert_bodies_apart(m: RoadMap, lo: np.ndarray, hi: np.ndarray) -> int:
             past_r >= 0 and 0 <= past_r - past_m < GAMMA
         ):
             continue  # the follower keeps γ to the car ahead
-        if overlap(corners(xm[i], ym[i], thm[i]), corners(xr[j], yr[j], thr[j])):
+        if rectangles_overlap(corners(xm[i], ym[i], thm[i]), corners(xr[j], yr[j], thr[j])):
             touching += 1
             pytest.fail(f"bodies touch at m {sm[i]:.3f} (inside {in_m[i]}), r {sr[j]:.3f}")
     return touching

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from citysim.metrics import rectangles_overlap  # the sim's collision test, not the supervisor's
 from cityspec import wire
 from cityspec.profiles import constant_profile
 from cityspec.scenario import Scenario, load_scenario
@@ -26,17 +27,6 @@ def corners(x: float, y: float, th: float) -> np.ndarray:
     c, s = math.cos(th), math.sin(th)
     box = ((0.1, 0.05), (-0.1, 0.05), (-0.1, -0.05), (0.1, -0.05))
     return np.array([(x + u * c - v * s, y + u * s + v * c) for u, v in box])
-
-
-def overlap(a: np.ndarray, b: np.ndarray) -> bool:
-    for poly in (a, b):
-        for i in range(4):
-            edge = poly[(i + 1) % 4] - poly[i]
-            axis = np.array((-edge[1], edge[0]))
-            pa, pb = a @ axis, b @ axis
-            if pa.max() < pb.min() or pb.max() < pa.min():
-                return False
-    return True
 
 
 def entry(m: RoadMap, zone: str, route: str) -> ZoneEntry:
@@ -119,7 +109,7 @@ def test_a_car_held_before_a_merge_stands_clear_of_the_ramp_car_s_way_in() -> No
     held = corners(*route_a.pose_at(route_a.wrap(held_at)))
     merge_b = float(route_b.offsets[[g.id for g in route_b.segments].index("a_b")])
     for sb in np.arange(m1_b.s - 0.116, merge_b, 0.005):
-        assert not overlap(held, corners(*route_b.pose_at(sb)))
+        assert not rectangles_overlap(held, corners(*route_b.pose_at(sb)))
     assert any(e["vehicle_id"] == 2 and e["what"] == "zone M1: 6 first" for e in events)
 
 
