@@ -27,40 +27,49 @@ class _Core:
         self.got.append((data, now))
 
 
+def _read_late(scale: float) -> tuple[list[tuple[bytes, float]], float, float, float]:
+    """Two datagrams read 50 ms after they arrived: what the core got, the runner clock at the
+    read, and the least and most real age the receive stamps can have, from wall clock reads
+    around the send and the read. A stall over half a second is measured again: the stamps are
+    only used up to STAMP_MAX_AGE_S old."""
+    for _ in range(5):
+        d = Datagrams("127.0.0.1", 0, scale=scale)
+        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            addr = d.sock.getsockname()
+            w0 = time.time()
+            tx.sendto(b"one", addr)
+            tx.sendto(b"two", addr)
+            w1 = time.time()
+            time.sleep(0.05)
+            core = _Core()
+            now = 1000.0
+            w_pre = time.time()
+            d.receive(core, now)  # type: ignore[arg-type]
+            w2 = time.time()
+            d.receive(core, now)  # type: ignore[arg-type]
+            assert len(core.got) == 2  # nothing more waiting, nothing blocks
+        finally:
+            tx.close()
+            d.close()
+        if w2 - w0 < 0.5:
+            return core.got, now, w_pre - w1, w2 - w0
+    raise AssertionError("the machine stalled over 0.5 s in each of 5 tries")
+
+
 def test_datagrams_read_late_keep_their_arrival_time() -> None:
-    d = Datagrams("127.0.0.1", 0)
-    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        addr = d.sock.getsockname()
-        tx.sendto(b"one", addr)
-        tx.sendto(b"two", addr)
-        time.sleep(0.05)
-        core = _Core()
-        now = time.monotonic()
-        d.receive(core, now)  # type: ignore[arg-type]
-        assert [g[0] for g in core.got] == [b"one", b"two"]
-        for _, t in core.got:  # stamped at arrival, at least the 50 ms sleep before the read
-            assert now - 1.0 <= t <= now - 0.049
-        d.receive(core, now)  # type: ignore[arg-type]
-        assert len(core.got) == 2  # nothing more waiting, nothing blocks
-    finally:
-        tx.close()
-        d.close()
+    got, now, least, most = _read_late(1.0)
+    assert [g[0] for g in got] == [b"one", b"two"]
+    assert least >= 0.049  # the sleep
+    for _, t in got:  # stamped at arrival, not at the read
+        assert now - most - 1e-3 <= t <= now - least + 1e-3
 
 
 def test_datagrams_scale_the_age_to_the_runner_clock() -> None:
-    d = Datagrams("127.0.0.1", 0, scale=4.0)
-    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        tx.sendto(b"x", d.sock.getsockname())
-        time.sleep(0.05)
-        core = _Core()
-        d.receive(core, 1000.0)  # type: ignore[arg-type]
-        ((_, t),) = core.got
-        assert 1000.0 - 1.0 <= t <= 1000.0 - 4 * 0.049  # 50 ms real = 200 ms of a 4x clock
-    finally:
-        tx.close()
-        d.close()
+    got, now, least, most = _read_late(4.0)
+    for _, t in got:  # 50 ms real = 200 ms of a 4x clock
+        assert now - 4 * most - 1e-3 <= t <= now - 4 * least + 1e-3
+        assert t <= now - 4 * 0.049 + 1e-3
 
 
 def test_datagrams_bind_error_leaves_no_socket() -> None:
