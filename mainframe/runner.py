@@ -12,31 +12,25 @@ import stat
 import time
 from collections import Counter
 from collections.abc import Awaitable, Callable
-from pathlib import Path
 from typing import Any
 
 from cityspec.errors import UdsscError
 from cityspec.sdnotify import Notifier
 from cityspec.wire import MAX_PACKET, Status
+from mainframe.commands import command, peer_name, safe_command
 from mainframe.config import MainframeConfig
 from mainframe.control import BACKLOG, MAX_REQUEST, check_socket_dir, error_reply, handle_line
 from mainframe.core import MainframeCore
 from mainframe.lateness import Lateness
-from mainframe.lifecycle import COMMANDS
 from mainframe.logs import EventLog, PoseLog, StatusLog
 from mainframe.mocap_udp import NatNetSource
 from mainframe.observe import LiveFleet, Observers
-from mainframe.pose_view import pose_rows
+from mainframe.observer_setup import open_observers
 from mainframe.poses import DataStreamSource, PoseSource, SimulatedPoseSource, ViconUdpSource
-from mainframe.preflight import as_json, preflight
 from mainframe.supervisor import fleet_for
 
 _MAX_CATCH_UP = 10  # ticks of lateness made up by sending back to back; beyond that, skipped
 _RECV_BATCH = 512  # datagrams drained per readable event, so a flood cannot starve the ticks
-
-
-def _ids(ids: list[int]) -> str:
-    return ", ".join(map(str, ids))
 
 
 def make_pose_source(cfg: MainframeConfig) -> PoseSource:
@@ -468,7 +462,7 @@ class MainframeDaemon:
             except ValueError:  # no newline within the reader's limit
                 reply = error_reply(f"request longer than {MAX_REQUEST} bytes")
             else:
-                origin = _peer(writer)
+                origin = peer_name(writer)
                 reply = handle_line(line, lambda cmd: self._safe_command(cmd, origin))
             writer.write(reply)
             await writer.drain()
@@ -480,144 +474,15 @@ class MainframeDaemon:
                 await writer.wait_closed()
 
     def _safe_command(self, cmd: str, origin: str = "ctl") -> dict[str, Any]:
-        """_command, but a fault in it becomes an error reply and a logged event, never a
-        connection closed without an answer."""
-        try:
-            return self._command(cmd, origin)
-        except Exception as err:  # the daemon keeps running whatever one command does
-            if self._events is not None:
-                self._events.log.error("command_failed", cmd=cmd, error=repr(err))
-            return {"ok": False, "state": self.core.state.value, "message": f"failed: {err!r}"}
+        return safe_command(self, cmd, origin)
 
     def _command(self, cmd: str, origin: str = "ctl") -> dict[str, Any]:
-        now = self.clock()
-        if cmd.startswith("refused:"):  # the desk turned a command away (no token)
-            if self._events is not None:
-                self._events.log.warning("command_refused", cmd=cmd[8:], origin=origin)
-            self.observers.on_event(now, "warning", "command_refused", f"{cmd[8:]} from {origin}")
-            return {"ok": False}
-        if cmd == "status":
-            return {
-                "ok": True,
-                **self.core.summary(now),
-                "lateness": self.lateness.summary(),
-                "sent": dict(self.send_counts),
-                "pose_source": self.pose_source.stats(),
-            }
-        if cmd == "poses":
-            return {"ok": True, "state": self.core.state.value, "poses": pose_rows(self.core, now)}
-        if cmd == "preflight":
-            rows = preflight(self.core, now)
-            bad = [r.vehicle_id for r in rows if not r.ready]
-            return {
-                "ok": not bad,
-                "state": self.core.state.value,
-                "message": f"not ready: cars {_ids(bad)}" if bad else "every car is ready",
-                "cars": as_json(rows),
-            }
-        forced = cmd == "force_arm"
-        if cmd == "arm" and self.core.state.value != "armed":
-            bad_rows = [r for r in preflight(self.core, now) if not r.ready]
-            if bad_rows:
-                why = "; ".join(f"car {r.vehicle_id}: {r.failures()[0]}" for r in bad_rows[:5])
-                message = (
-                    f"preflight failed for cars {_ids([r.vehicle_id for r in bad_rows])} ({why}); "
-                    "see `ctl preflight`, or `ctl arm --force`"
-                )
-                if self._events is not None:
-                    self._events.log.warning(
-                        "command", cmd=cmd, origin=origin, ok=False, message=message
-                    )
-                self.observers.on_event(now, "warning", "command", f"arm from {origin}: {message}")
-                return {"ok": False, "state": self.core.state.value, "message": message}
-        if forced:
-            cmd = "arm"
-        if cmd not in COMMANDS:
-            return {
-                "ok": False,
-                "state": self.core.state.value,
-                "message": f"unknown command {cmd!r}",
-            }
-        res = self.core.command(now, cmd)
-        if self._events is not None:
-            self._events.log.info(
-                "command",
-                cmd=cmd,
-                origin=origin,
-                ok=res.ok,
-                state=res.state,
-                message=res.message,
-                force=forced,
-            )
-        self.observers.on_event(
-            now,
-            "info" if res.ok else "warning",
-            "command",
-            f"{cmd} from {origin}: {res.message or res.state}",
-        )
-        return {"ok": res.ok, "state": res.state, "message": res.message}
+        return command(self, cmd, origin)
+
+    @property
+    def events(self) -> EventLog | None:
+        """The event log while the daemon runs."""
+        return self._events
 
     async def _open_observers(self, log: Any) -> dict[str, Any]:
-        """The recording, the live Foxglove server and the control desk, as configured; returns
-        what the 'ready' event shows of them."""
-        from mainframe.recorder import RECORDING_FILE, Recorder, sdk_available
-
-        cfg, fleet = self.cfg, self.observers.fleet
-        geo = cfg.scenario.vehicle
-        shown: dict[str, Any] = {}
-        if cfg.record or cfg.foxglove_bind is not None:
-            if sdk_available():
-                rec = Recorder(
-                    cfg.log_dir / RECORDING_FILE,
-                    self.core,
-                    fleet,
-                    Path(cfg.scenario.path),
-                    cfg.profile_dir,
-                    (geo.length, geo.width),
-                    foxglove_bind=cfg.foxglove_bind,
-                    horizon_s=cfg.core.horizon_s,
-                )
-                self.observers.all.append(rec)
-                shown["recording"] = str(rec.path)
-                if rec.foxglove_port is not None:
-                    shown["foxglove_port"] = rec.foxglove_port
-            else:
-                log.warning(
-                    "not_recording", reason="foxglove-sdk is missing: pip install 'udssc[desk]'"
-                )
-        if cfg.desk_bind is not None:
-            from mainframe.desk import Desk
-
-            desk = Desk(*cfg.desk_bind, cfg.scenario, self.core, fleet, self._command,
-                        cfg.core.horizon_s)  # fmt: skip
-            try:
-                await desk.start()
-            except OSError as err:
-                raise UdsscError(
-                    f"cannot serve the desk on {cfg.desk_bind[0]}:{cfg.desk_bind[1]}: "
-                    f"{err.strerror}",
-                    file=str(cfg.path),
-                    where="desk.bind",
-                ) from None
-            self.observers.all.append(desk)
-            self.desk_url = desk.server.url
-            token_file = cfg.log_dir / "desk-url"
-            fd = os.open(token_file, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-            with os.fdopen(fd, "w") as fh:
-                fh.write(f"{desk.server.url}?token={desk.server.token}\n")
-            shown["desk"] = desk.server.url
-            shown["desk_token_file"] = str(token_file)
-        return shown
-
-
-def _peer(writer: asyncio.StreamWriter) -> str:
-    """'ctl uid N' for the control socket's peer (SO_PEERCRED), 'ctl' if unknown."""
-    sock = writer.get_extra_info("socket")
-    try:
-        import struct
-
-        cred = sock.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, struct.calcsize("3i"))
-        _pid, uid, _gid = struct.unpack("3i", cred)
-    except (OSError, AttributeError):
-        return "ctl"
-    return f"ctl uid {uid}"
+        return await open_observers(self, log)
