@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import subprocess
 import sys
 import tty
@@ -124,6 +125,10 @@ def test_exit_0_on_success(capsys: pytest.CaptureFixture[str], tmp_path: Path) -
 # -- -q / -v -------------------------------------------------------------------------------------
 
 
+def _no_cpu(text: str) -> str:
+    return re.sub(r"in [0-9.]+ s CPU", "in … s CPU", text)
+
+
 def test_quiet_and_verbose(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     base = ["sim", str(FIXTURE), "-o", str(tmp_path / "r"), "--duration", "1"]
     rc, normal_out, normal_err = _run(capsys, *base)
@@ -131,7 +136,8 @@ def test_quiet_and_verbose(capsys: pytest.CaptureFixture[str], tmp_path: Path) -
     assert normal_err.startswith("udssc sim: two-loops, 3 vehicles, 1 s, into ")
     rc, quiet_out, quiet_err = _run(capsys, *base, "-q")
     assert rc == 0 and quiet_err == ""
-    assert quiet_out.splitlines()[1:] == normal_out.splitlines()[1:]  # the results stay
+    # The results stay, all but the CPU time the run took.
+    assert _no_cpu(quiet_out).splitlines()[1:] == _no_cpu(normal_out).splitlines()[1:]
     rc, _, verbose_err = _run(capsys, "-v", *base)  # before the command works as well
     assert rc == 0
     first = verbose_err.splitlines()[0]
