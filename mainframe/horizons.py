@@ -42,39 +42,46 @@ def integrate(
     v_0 = np.maximum(v0, 0.0)
     if m <= _FEW:
         return _integrate_few(s0, v_0, tgt, lead_g, room_all, r, dt)
-    # Time-major, so each step works on contiguous rows. Per step the four speed bounds sit
-    # side by side: the speed it can still stop from in the room left, the time gap's speed,
-    # the target and one step of acceleration; the new speed is their minimum.
+    # Time-major, so each step works on contiguous rows. Per step the speeds it can still stop
+    # from in the room left and the time gap's speed are worked out side by side in one flat
+    # row (one call each: subtract, floor at 0, scale), then the least of them, the target and
+    # one step of acceleration, and no less than one step of braking.
     s = np.empty((k_n, m))
     v = np.empty((k_n, m))
     s[0] = s0
     v[0] = v_0
-    bounds = np.empty((k_n, 5, m))  # the four bounds, then the floor: one step of braking
-    bounds[:, 0] = room_all.T
-    bounds[:, 1] = lead_g.T
-    bounds[:, 2] = tgt.T
-    scale = np.array([[two_b], [1.0 / r.h]])
-    step = np.array([[r.accel * dt], [-r.emergency_brake * dt]])
+    lims = np.empty((k_n, 2, m))
+    lims[:, 0] = room_all.T
+    lims[:, 1] = lead_g.T
+    lims = lims.reshape(k_n, 2 * m)
+    tg = np.ascontiguousarray(tgt.T)
+    scale = np.repeat(np.array([two_b, 1.0 / r.h]), m)
+    up = r.accel * dt
+    down = r.emergency_brake * dt
     half = 0.5 * dt
-    s_pred = np.empty(m)
-    tmp = np.empty(m)
+    s_pred2 = np.empty(2 * m)
+    s_pred = s_pred2[:m]
+    acc, floor, tmp = np.empty(m), np.empty(m), np.empty(m)
     for k in range(k_n - 1):
-        vk = v[k]
-        vn = v[k + 1]
-        w = bounds[k + 1]
-        lim = w[:2]
+        vk, vn, sk = v[k], v[k + 1], s[k]
+        lim = lims[k + 1]
         np.multiply(vk, dt, out=s_pred)
-        s_pred += s[k]
-        np.subtract(lim, s_pred, out=lim)
+        s_pred += sk
+        s_pred2[m:] = s_pred
+        np.subtract(lim, s_pred2, out=lim)
         np.maximum(lim, 0.0, out=lim)
         lim *= scale
-        np.sqrt(w[0], out=w[0])
-        np.add(vk, step, out=w[3:])
-        np.minimum.reduce(w[:4], axis=0, out=vn)
-        np.maximum(vn, w[4], out=vn)
+        stop_v = lim[:m]
+        np.sqrt(stop_v, out=stop_v)
+        np.minimum(stop_v, lim[m:], out=vn)
+        np.add(vk, up, out=acc)
+        np.minimum(acc, tg[k + 1], out=acc)
+        np.minimum(vn, acc, out=vn)
+        np.subtract(vk, down, out=floor)
+        np.maximum(vn, floor, out=vn)
         np.add(vk, vn, out=tmp)
         tmp *= half
-        np.add(s[k], tmp, out=s[k + 1])
+        np.add(sk, tmp, out=s[k + 1])
     return s.T, v.T
 
 
