@@ -253,6 +253,8 @@ class Overrides:
         return done
 
     def drop(self, rows: IntArray) -> None:
+        if not self.active:
+            return
         for i in rows.tolist():
             self.active.pop(i, None)
 

@@ -274,30 +274,28 @@ class Supervisor:
         tau = self.tick_s
         s_next = s_out[:, 0] + v_out[:, 0] * tau + 0.5 * a0 * tau * tau
         v_next = v_out[:, 0] + a0 * tau
-        moved = ~plan_ok
-        if np.any(moved):
-            idx = np.flatnonzero(moved)
+        if work.size:
+            idx = work
             self.overrides.drop(idx)  # held off its profile: it follows its shifted plan
             t_plan = self.plan_time(idx, s_next[idx])
             self.delay[idx] = np.maximum(0.0, (t + tau) - t_plan)
-            sp1, vp1 = self._plan_at(t + tau, idx)
-            self.on_plan[idx] = (np.abs(vp1[:, 0] - v_next[idx]) < _V_TOL) & ~hold[idx]
+        # The plan one tick on, every row at once (each row's from its own delay and profile).
+        sp1, vp1 = self._now_plan(None, np.full((1, 1), round((t + tau) * 1e6), dtype=np.int64))
+        sp1, vp1 = sp1[:, 0], vp1[:, 0]
+        if work.size:
+            self.on_plan[idx] = (np.abs(vp1[idx] - v_next[idx]) < _V_TOL) & ~hold[idx]
             self.s_ref[idx] = s_next[idx]
             self.v_ref[idx] = v_next[idx]
-            snap = self.on_plan[idx]
-            self.s_ref[idx[snap]] = sp1[snap, 0]
+            snap = idx[self.on_plan[idx]]
+            self.s_ref[snap] = sp1[snap]
         keep = np.flatnonzero(plan_ok)
         if keep.size:
-            sp1, vp1 = self._plan_at(t + tau, keep)
-            self.s_ref[keep], self.v_ref[keep] = sp1[:, 0], vp1[:, 0]
+            self.s_ref[keep], self.v_ref[keep] = sp1[keep], vp1[keep]
         if hum.any():  # never commanded: its "command" is where it was measured
             self.s_ref[hum] = np.where(fresh, self.s_meas, self.s_seen)[hum]
             self.v_ref[hum] = np.where(fresh, self.v_meas, self.v_seen)[hum]
         self.prev_s, self.prev_v = s_out, v_out
         return s_out, v_out
-
-    def _plan_at(self, t: float, rows: IntArray) -> tuple[FloatArray, FloatArray]:
-        return self._now_plan(rows, np.full((rows.size, 1), round(t * 1e6), dtype=np.int64))
 
     def _now_plan(self, rows: IntArray | None, t_us: IntArray) -> tuple[FloatArray, FloatArray]:
         """m, m/s: what each row (None: all) is to do at experiment times ``t_us`` (µs, (rows,
