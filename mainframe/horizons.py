@@ -56,32 +56,38 @@ def integrate(
     lims = lims.reshape(k_n, 2 * m)
     tg = np.ascontiguousarray(tgt.T)
     scale = np.repeat(np.array([two_b, 1.0 / r.h]), m)
-    up = r.accel * dt
-    down = r.emergency_brake * dt
-    half = 0.5 * dt
+    # The constants as arrays: a Python float operand costs numpy a conversion on every call,
+    # and these calls are the stepping's whole cost.
+    dt_a, zero = np.full(m, dt), np.zeros(2 * m)
+    up, down, half = (
+        np.full(m, r.accel * dt),
+        np.full(m, r.emergency_brake * dt),
+        np.full(m, 0.5 * dt),
+    )
     s_pred2 = np.empty(2 * m)
-    s_pred = s_pred2[:m]
+    s_pred, s_pred_hi = s_pred2[:m], s_pred2[m:]
     acc, floor, tmp = np.empty(m), np.empty(m), np.empty(m)
+    add, sub, mul, lo, hi = np.add, np.subtract, np.multiply, np.minimum, np.maximum
     for k in range(k_n - 1):
         vk, vn, sk = v[k], v[k + 1], s[k]
         lim = lims[k + 1]
-        np.multiply(vk, dt, out=s_pred)
-        s_pred += sk
-        s_pred2[m:] = s_pred
-        np.subtract(lim, s_pred2, out=lim)
-        np.maximum(lim, 0.0, out=lim)
-        lim *= scale
-        stop_v = lim[:m]
-        np.sqrt(stop_v, out=stop_v)
-        np.minimum(stop_v, lim[m:], out=vn)
-        np.add(vk, up, out=acc)
-        np.minimum(acc, tg[k + 1], out=acc)
-        np.minimum(vn, acc, out=vn)
-        np.subtract(vk, down, out=floor)
-        np.maximum(vn, floor, out=vn)
-        np.add(vk, vn, out=tmp)
-        tmp *= half
-        np.add(sk, tmp, out=s[k + 1])
+        stop_v, gap_v = lim[:m], lim[m:]
+        mul(vk, dt_a, s_pred)
+        add(s_pred, sk, s_pred)
+        s_pred_hi[...] = s_pred
+        sub(lim, s_pred2, lim)
+        hi(lim, zero, out=lim)
+        mul(lim, scale, lim)
+        np.sqrt(stop_v, stop_v)
+        lo(stop_v, gap_v, out=vn)
+        add(vk, up, acc)
+        lo(acc, tg[k + 1], out=acc)
+        lo(vn, acc, out=vn)
+        sub(vk, down, floor)
+        hi(vn, floor, out=vn)
+        add(vk, vn, tmp)
+        mul(tmp, half, tmp)
+        add(sk, tmp, s[k + 1])
     return s.T, v.T
 
 
