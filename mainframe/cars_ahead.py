@@ -98,6 +98,7 @@ class CarsAhead:
         self._lo = first[:-1][route]
         self._hi = first[1:][route] - 1
         self._rows = np.arange(n)
+        self._routes_a = np.arange(n_r)
 
     def _on_routes(self, wrapped: FloatArray) -> FloatArray:
         """m, (rows, routes): each row's wrapped position as a position on every route."""
@@ -114,7 +115,7 @@ class CarsAhead:
         at = np.mod(self._split_a + since, self._length_a)
         # The nearest split behind the row (nan where none is near).
         k = np.argmin(np.where(np.isnan(since), np.inf, since), axis=2)
-        return np.take_along_axis(at, k[:, :, None], axis=2)[:, :, 0]
+        return at[self._rows[:, None], self._routes_a[None, :], k]
 
     def find(
         self, pos: FloatArray, disp: FloatArray, vel: FloatArray, alive: BoolArray, lookahead: float

@@ -68,10 +68,8 @@ def integrate(
     s_pred, s_pred_hi = s_pred2[:m], s_pred2[m:]
     acc, floor, tmp = np.empty(m), np.empty(m), np.empty(m)
     add, sub, mul, lo, hi = np.add, np.subtract, np.multiply, np.minimum, np.maximum
-    for k in range(k_n - 1):
-        vk, vn, sk = v[k], v[k + 1], s[k]
-        lim = lims[k + 1]
-        stop_v, gap_v = lim[:m], lim[m:]
+    steps = (v[:-1], v[1:], s[:-1], s[1:], lims[1:], lims[1:, :m], lims[1:, m:], tg[1:])
+    for vk, vn, sk, sn, lim, stop_v, gap_v, tg_n in zip(*steps, strict=True):
         mul(vk, dt_a, s_pred)
         add(s_pred, sk, s_pred)
         s_pred_hi[...] = s_pred
@@ -81,13 +79,13 @@ def integrate(
         np.sqrt(stop_v, stop_v)
         lo(stop_v, gap_v, out=vn)
         add(vk, up, acc)
-        lo(acc, tg[k + 1], out=acc)
+        lo(acc, tg_n, out=acc)
         lo(vn, acc, out=vn)
         sub(vk, down, floor)
         hi(vn, floor, out=vn)
         add(vk, vn, tmp)
         mul(tmp, half, tmp)
-        add(sk, tmp, s[k + 1])
+        add(sk, tmp, sn)
     return s.T, v.T
 
 

@@ -224,7 +224,9 @@ class ZoneSlots:
         rivals[hp, hc] = blocker[held]
         # The nearest line holds (the first entry on a tie).
         p = np.argmin(lines, axis=0)
-        c = np.unique(hc)
+        held_car = np.zeros(n, dtype=bool)
+        held_car[hc] = True
+        c = np.flatnonzero(held_car)  # the held cars, in order (np.unique without its sort)
         pc = p[c]
         s_stop[c] = lines[pc, c]
         release[c] = frees[pc, c] - t
