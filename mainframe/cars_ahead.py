@@ -135,6 +135,7 @@ class CarsAhead:
         cand = np.where(np.isnan(cand), self._past_splits(wrapped, length), cand)
         cand[self._rows, self.route] = wrapped
         cand[~alive] = np.nan
+        cand[np.isnan(cand)] = math.inf  # never ahead (cheaper here than on the cars × cars)
         # d[i, j]: how far car j is ahead of car i along i's route, wrapped into [0, length);
         # the difference lies within one length either way, so one add or subtract does what
         # np.mod does, bit for bit, at a fraction of its cost.
@@ -142,7 +143,6 @@ class CarsAhead:
         span = length[:, None]
         d = np.where(d < 0.0, d + span, np.where(d >= span, d - span, d))
         d[self._rows, self._rows] = math.inf
-        d[np.isnan(d)] = math.inf
         j = np.argmin(d, axis=1)
         gap = d[self._rows, j]
         has = gap <= lookahead

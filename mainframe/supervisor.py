@@ -229,29 +229,43 @@ class Supervisor:
         t_k = self._t_k
         stop_k = np.where(t_k[None, :] < release[:, None], s_stop[:, None], _INF)
         stop_end = np.where(release > t_k[-1], s_stop, _INF)
-        # Rows whose plan already keeps the rule are sent their plan untouched.
-        g = s_lead - r.gamma - r.h * vp
-        end_room = s_lead[:, -1] + v_lead[:, -1] ** 2 / (2 * r.brake) - r.gamma
-        plan_ok = (
-            self.on_plan
-            & ~hold
-            & np.all(sp <= np.minimum(g + 1e-9, stop_k), axis=1)
-            & (sp[:, -1] + vp[:, -1] ** 2 / (2 * r.brake) <= np.minimum(end_room, stop_end))
-            & (np.abs(self.s_ref - sp[:, 0]) < _TOL)
-        )
-        s_out, v_out = sp.copy(), vp.copy()
+        # Rows whose plan already keeps the rule are sent their plan untouched (checked only on
+        # the rows on their plan, not held, and commanded where the plan is).
+        plan_ok = np.zeros(self.n, dtype=bool)
+        c = np.flatnonzero(self.on_plan & ~hold & (np.abs(self.s_ref - sp[:, 0]) < _TOL))
+        if c.size:
+            sp_c, vp_c, lead_c = sp[c], vp[c], s_lead[c]
+            g = lead_c - r.gamma - r.h * vp_c
+            end_room = lead_c[:, -1] + v_lead[c, -1] ** 2 / (2 * r.brake) - r.gamma
+            plan_ok[c] = np.all(sp_c <= np.minimum(g + 1e-9, stop_k[c]), axis=1) & (
+                sp_c[:, -1] + vp_c[:, -1] ** 2 / (2 * r.brake) <= np.minimum(end_room, stop_end[c])
+            )
         work = np.flatnonzero(~plan_ok)
-        if work.size:
-            s_out[work], v_out[work] = integrate(
-                self.s_ref[work],
-                self.v_ref[work],
-                np.where(hold[work, None], 0.0, vp[work]),
-                s_lead[work],
-                v_lead[work],
-                np.minimum(stop_k[work], stop_end[work, None]),
+        if work.size == self.n:  # every row written here: no gathers
+            s_out, v_out = integrate(
+                self.s_ref,
+                self.v_ref,
+                np.where(hold[:, None], 0.0, vp),
+                s_lead,
+                v_lead,
+                np.minimum(stop_k, stop_end[:, None]),
                 r,
                 dt,
             )
+            s_out, v_out = np.ascontiguousarray(s_out), np.ascontiguousarray(v_out)
+        else:
+            s_out, v_out = sp.copy(), vp.copy()
+            if work.size:
+                s_out[work], v_out[work] = integrate(
+                    self.s_ref[work],
+                    self.v_ref[work],
+                    np.where(hold[work, None], 0.0, vp[work]),
+                    s_lead[work],
+                    v_lead[work],
+                    np.minimum(stop_k[work], stop_end[work, None]),
+                    r,
+                    dt,
+                )
         # Reasons, for the event log.
         changed = np.any(np.abs(s_out - sp) > _TOL, axis=1) | np.any(
             np.abs(v_out - vp) > _V_TOL, axis=1
