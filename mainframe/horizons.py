@@ -50,10 +50,9 @@ def integrate(
     v = np.empty((k_n, m))
     s[0] = s0
     v[0] = v_0
-    lims = np.empty((k_n, 2, m))
-    lims[:, 0] = room_all.T
-    lims[:, 1] = lead_g.T
-    lims = lims.reshape(k_n, 2 * m)
+    lims = np.empty((k_n, 2 * m))
+    lims[:, :m] = room_all.T
+    lims[:, m:] = lead_g.T
     tg = np.ascontiguousarray(tgt.T)
     scale = np.repeat(np.array([two_b, 1.0 / r.h]), m)
     # The constants as arrays: a Python float operand costs numpy a conversion on every call,

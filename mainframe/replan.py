@@ -229,14 +229,34 @@ def lead_grid(span_s: float) -> FloatArray:
     return np.arange(0.0, span_s + _LEAD_STEP_S, _LEAD_STEP_S)
 
 
+@dataclass(frozen=True, eq=False)
+class _Stack:
+    """The active profiles side by side, one row each."""
+
+    items: tuple[tuple[int, Replan], ...]
+    """the (row, profile) pairs these were built from"""
+    rows: IntArray
+    """each profile's row"""
+    t0: FloatArray
+    """s, (profiles, 1): each profile's start"""
+    s0: FloatArray
+    """m, (profiles, 1): where each starts"""
+    length: FloatArray
+    """s, (profiles, 1): each profile's duration T"""
+    arcs: FloatArray
+    """(profiles, arcs, 5) as ``Replan.arcs``, padded with arcs starting at +inf"""
+
+
 class Overrides:
     """The re-planned cars' profiles, by row, laid over their plans."""
 
     def __init__(self) -> None:
         self.active: dict[int, Replan] = {}
+        self._stack: _Stack | None = None
 
     def reset(self) -> None:
         self.active.clear()
+        self._stack = None
 
     def mask(self, n: int) -> npt.NDArray[np.bool_]:
         """Rows that follow a profile now."""
@@ -260,19 +280,55 @@ class Overrides:
 
     def lay_over(self, rows: IntArray | None, t_us: IntArray, s: FloatArray, v: FloatArray) -> None:
         """Replace, in place, the plan's s (m) and v (m/s) of ``rows`` (None: every row) at
-        experiment times ``t_us`` (µs, (rows, k)) by the profiles before their ends."""
-        for i, r in self.active.items():
-            if rows is None:
-                k = i
-            else:
-                hit = np.flatnonzero(rows == i)
-                if hit.size == 0:
-                    continue
-                k = int(hit[0])
-            tau = t_us[k] * 1e-6 - r.t0
-            on = tau < r.profile.T
-            if not np.any(on):
-                continue
-            p_on, v_on = r.sample(np.maximum(tau[on], 0.0))
-            s[k, on] = r.s0 + p_on
-            v[k, on] = np.maximum(v_on, 0.0)
+        experiment times ``t_us`` (µs, (rows, k)) by the profiles before their ends. All the
+        profiles at once: each sampled exactly as ``Replan.sample`` does."""
+        if not self.active:
+            return
+        st = self._stacked()
+        if rows is None:
+            at, keep = st.rows, np.ones(st.rows.size, dtype=bool)
+        else:
+            eq = rows[None, :] == st.rows[:, None]  # the first place of each row in ``rows``
+            at, keep = eq.argmax(axis=1), eq.any(axis=1)
+        tau = t_us[at] * 1e-6 - st.t0
+        on = (tau < st.length) & keep[:, None]
+        if not on.any():
+            return
+        o, c = on.nonzero()
+        tau_on = np.maximum(tau[o, c], 0.0)
+        # The arc each time falls in: how many arcs start at or before it, less one (the
+        # padding starts at +inf and never counts).
+        k = (st.arcs[o, :, 0] <= tau_on[:, None]).sum(axis=1) - 1
+        np.maximum(k, 0, out=k)
+        row = st.arcs[o, k]
+        x = np.maximum(tau_on - row[:, 0], 0.0)
+        u0, j = row[:, 3], row[:, 4]
+        p_on = row[:, 1] + x * (row[:, 2] + x * (0.5 * u0 + x * j / 6.0))
+        v_on = row[:, 2] + x * (u0 + 0.5 * j * x)
+        s[at[o], c] = st.s0[o, 0] + p_on
+        v[at[o], c] = np.maximum(v_on, 0.0)
+
+    def _stacked(self) -> _Stack:
+        """The active profiles side by side, rebuilt when they change."""
+        now = tuple(self.active.items())
+        got = self._stack
+        if (
+            got is None
+            or len(got.items) != len(now)
+            or any(a[0] != b[0] or a[1] is not b[1] for a, b in zip(got.items, now, strict=True))
+        ):
+            reps = [r for _, r in now]
+            n_arcs = max(r.arcs.shape[0] for r in reps)
+            arcs = np.zeros((len(reps), n_arcs, 5))
+            arcs[:, :, 0] = np.inf
+            for o, r in enumerate(reps):
+                arcs[o, : r.arcs.shape[0]] = r.arcs
+            got = self._stack = _Stack(
+                now,
+                np.array([i for i, _ in now], dtype=np.intp),
+                np.array([[r.t0] for r in reps]),
+                np.array([[r.s0] for r in reps]),
+                np.array([[r.profile.T] for r in reps]),
+                arcs,
+            )
+        return got

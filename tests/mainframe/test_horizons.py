@@ -1,7 +1,9 @@
 """The supervisor's own horizons (mainframe.horizons.integrate) against a straightforward
-reference: every row stepped on Python floats, one bound after another. The busy cases are the
-live city of 100 cars where one car in ten stops dead for 2 s (the supervisor benchmark's fleet),
-and lock-step runs with faults; every call the supervisor makes there is recorded and replayed."""
+reference: every row stepped on Python floats, one bound after another; and the re-planned
+profiles laid over the plan (mainframe.replan.Overrides.lay_over) against one profile at a time.
+The busy cases are the live city of 100 cars where one car in ten stops dead for 2 s (the
+supervisor benchmark's fleet), and lock-step runs with faults; every call the supervisor makes
+there is recorded and replayed."""
 
 from __future__ import annotations
 
@@ -25,6 +27,7 @@ from mainframe.core import CavSpec, CoreSettings, MainframeCore
 from mainframe.fleet_rules import SupervisorRules
 from mainframe.horizons import integrate
 from mainframe.live import cruise_profiles
+from mainframe.replan import Overrides
 from mainframe.supervisor import fleet_for
 
 ROOT = Path(__file__).parents[2]
@@ -71,12 +74,38 @@ def reference(
     return s_out, v_out
 
 
-def _assert_same(call: Call, r: SupervisorRules, dt: float) -> None:
+def reference_lay_over(
+    ov: Overrides,
+    rows: npt.NDArray[np.int64] | None,
+    t_us: npt.NDArray[np.int64],
+    s: FloatArray,
+    v: FloatArray,
+) -> None:
+    """Each active profile on its own, sampled where it has not ended."""
+    for i, rp in ov.active.items():
+        if rows is None:
+            k = i
+        else:
+            hit = np.flatnonzero(rows == i)
+            if hit.size == 0:
+                continue
+            k = int(hit[0])
+        tau = t_us[k] * 1e-6 - rp.t0
+        on = tau < rp.profile.T
+        if np.any(on):
+            p_on, v_on = rp.sample(np.maximum(tau[on], 0.0))
+            s[k, on] = rp.s0 + p_on
+            v[k, on] = np.maximum(v_on, 0.0)
+
+
+def _assert_same(call: Call, r: SupervisorRules, dt: float) -> tuple[FloatArray, FloatArray]:
+    """The reference's s and v, once they are checked equal to integrate's."""
     got_s, got_v = integrate(*call, r, dt)
     want_s, want_v = reference(*call, r, dt)
     assert got_s.shape == want_s.shape
     np.testing.assert_allclose(got_s, want_s, rtol=0.0, atol=TOL)
     np.testing.assert_allclose(got_v, want_v, rtol=0.0, atol=TOL)
+    return want_s, want_v
 
 
 @pytest.fixture
@@ -143,14 +172,15 @@ def _live_city(n: int, ticks: int, t_stop: float) -> None:
     assert sum(sup.replans.values()) > 0  # the stopped cars went again, re-planned
 
 
-def _kinds(calls: Recorded) -> dict[str, int]:
-    """How many rows of the recorded calls were held still, followed the car ahead at the time
-    gap all along, or had another bound (a stop, the target, acceleration) bind."""
+def _check_all(calls: Recorded) -> dict[str, int]:
+    """Check every recorded call against the reference; how many rows were held still,
+    followed the car ahead at the time gap all along, or had another bound (a stop, the target,
+    acceleration) bind."""
     out = {"standing": 0, "gap": 0, "other": 0}
-    for (s0, v0, target, lead, v_lead, stop), r, dt in calls:
-        s, v = reference(s0, v0, target, lead, v_lead, stop, r, dt)
+    for call, r, dt in calls:
+        s, v = _assert_same(call, r, dt)
         sp = s[:, :-1] + v[:, :-1] * dt
-        gap = (lead[:, 1:] - r.gamma - sp) / r.h
+        gap = (call[3][:, 1:] - r.gamma - sp) / r.h
         on_gap = np.all(np.abs(v[:, 1:] - gap) < 1e-12, axis=1)
         still = np.all(v == 0.0, axis=1)
         out["standing"] += int(np.sum(still))
@@ -160,15 +190,26 @@ def _kinds(calls: Recorded) -> dict[str, int]:
 
 
 def test_busy_live_city_matches_the_reference(
-    recorded: Recorded,
+    recorded: Recorded, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    _live_city(100, 130, 0.6)
-    assert len(recorded) == 131  # every tick from the start
-    kinds = _kinds(recorded)
+    laid = {"all rows": 0, "some rows": 0}
+    inner = Overrides.lay_over
+
+    def spy(ov, rows, t_us, s, v):  # type: ignore[no-untyped-def]
+        want_s, want_v = s.copy(), v.copy()
+        reference_lay_over(ov, rows, t_us, want_s, want_v)
+        inner(ov, rows, t_us, s, v)
+        np.testing.assert_array_equal(s, want_s)
+        np.testing.assert_array_equal(v, want_v)
+        laid["all rows" if rows is None else "some rows"] += bool(np.any(want_s != s) or ov.active)
+
+    monkeypatch.setattr(Overrides, "lay_over", spy)
+    _live_city(100, 200, 0.4)
+    assert laid["all rows"] > 30 and laid["some rows"] > 0  # profiles laid over, both ways
+    assert len(recorded) == 201  # every tick from the start
+    kinds = _check_all(recorded)
     # The case is busy: rows of every kind, in the same calls.
     assert kinds["standing"] > 50 and kinds["gap"] > 2000 and kinds["other"] > 500
-    for call, r, dt in recorded:
-        _assert_same(call, r, dt)
 
 
 @pytest.mark.parametrize("spec", ["occlude:8@3+3", "stall:12@3+2"])
@@ -178,8 +219,7 @@ def test_faulted_lockstep_runs_match_the_reference(recorded: Recorded, spec: str
     assert got.collisions == 0
     assert recorded
     assert sum(c[0][0].size for c in recorded) > 200  # rows the supervisor wrote
-    for call, r, dt in recorded:
-        _assert_same(call, r, dt)
+    _check_all(recorded)
 
 
 def test_a_single_row_and_no_row() -> None:
