@@ -102,8 +102,8 @@ class CarsAhead:
 
     def _on_routes(self, wrapped: FloatArray) -> FloatArray:
         """m, (rows, routes): each row's wrapped position as a position on every route."""
-        k = np.searchsorted(self._keys, wrapped + self._base, side="right") - 1
-        k = np.clip(k, self._lo, self._hi)
+        k = self._keys.searchsorted(wrapped + self._base, side="right") - 1
+        k = np.minimum(np.maximum(k, self._lo), self._hi)
         return self._on[k] + (wrapped - self._local[k])[:, None]
 
     def _past_splits(self, wrapped: FloatArray, length: FloatArray) -> FloatArray:
@@ -114,7 +114,7 @@ class CarsAhead:
         since = np.where(since < self._look_back_rows, since, np.nan)
         at = np.mod(self._split_a + since, self._length_a)
         # The nearest split behind the row (nan where none is near).
-        k = np.argmin(np.where(np.isnan(since), np.inf, since), axis=2)
+        k = np.where(np.isnan(since), np.inf, since).argmin(axis=2)
         return at[self._rows[:, None], self._routes_a[None, :], k]
 
     def find(
@@ -143,10 +143,10 @@ class CarsAhead:
         span = length[:, None]
         d = np.where(d < 0.0, d + span, np.where(d >= span, d - span, d))
         d[self._rows, self._rows] = math.inf
-        j = np.argmin(d, axis=1)
+        j = d.argmin(axis=1)
         gap = d[self._rows, j]
         has = gap <= lookahead
-        ra, jj = np.flatnonzero(has), j[has]
+        ra, jj = has.nonzero()[0], j[has]
         s_lead[ra] = (pos[ra] + gap[ra])[:, None] + disp[jj]
         v_lead[ra] = vel[jj]
         leader[ra] = jj

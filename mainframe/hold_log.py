@@ -48,7 +48,7 @@ def log_reasons(
     a = np.where(hold, cause, np.where(gap, leader, np.where(zone, zp, 0)))
     b = np.where(hold & (cause == _REPORTS), modes, np.where(zone, zc, 0))
     old = sup._code
-    diff = np.flatnonzero((kind != old[0]) | (a != old[1]) | (b != old[2]))
+    diff = ((kind != old[0]) | (a != old[1]) | (b != old[2])).nonzero()[0]
     if diff.size == 0:
         return
     code = np.stack([kind, a, b])

@@ -42,7 +42,7 @@ class PlanInverse:
         m = t.size
         base = rows * m
         q = s + rows * self._span
-        j = np.searchsorted(self._flat, q, side="left") - base
+        j = self._flat.searchsorted(q, side="left") - base
         np.maximum(j, 1, out=j)
         np.minimum(j, m - 1, out=j)
         at = base + j

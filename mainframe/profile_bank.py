@@ -85,7 +85,7 @@ class ProfileBank:
         (or the given ``rows``): arrays of shape (rows, k)."""
         base = self._row_keys if rows is None else self._row_keys[rows]
         q = base[:, None] + t_us[None, :]
-        idx = np.searchsorted(self._keys, q, side="right") - 1
+        idx = self._keys.searchsorted(q, side="right") - 1
         tau = t_us[None, :] * 1e-6 - self._t[idx]
         a = self._a[idx]
         v = self._v[idx] + a * tau
@@ -99,7 +99,7 @@ class ProfileBank:
         (µs, shape (rows, k))."""
         base = self._row_keys if rows is None else self._row_keys[rows]
         q = base[:, None] + t_us
-        idx = np.searchsorted(self._keys, q, side="right") - 1
+        idx = self._keys.searchsorted(q, side="right") - 1
         tau = t_us * 1e-6 - self._t[idx]
         a = self._a[idx]
         v = self._v[idx] + a * tau

@@ -188,10 +188,10 @@ class Supervisor:
         self.on_plan &= ~off & ~hold
         self.replan_kept += len(self.overrides.expire(t))
         if hold.any():
-            self.overrides.drop(np.flatnonzero(hold))
+            self.overrides.drop(hold.nonzero()[0])
         last_any = np.maximum(pstamp, status_at)
         gone = np.isfinite(last_any) & (now - last_any > r.release_s)
-        for i in np.flatnonzero(gone).tolist():
+        for i in gone.nonzero()[0].tolist():
             if self.ids[i] not in self.released:
                 self.released.add(self.ids[i])
                 self._event(t, i, "release", f"unseen for {r.release_s:g} s: no longer kept clear")
@@ -209,7 +209,7 @@ class Supervisor:
         self._pending = (self._pending | lags | resume) & fresh & ~hold & alive
         new: list[int] = []
         if self._pending.any():
-            again = np.flatnonzero(self._pending)[:_ROOTS_PER_TICK]
+            again = self._pending.nonzero()[0][:_ROOTS_PER_TICK]
             self._pending[again] = False
             new = self._replan(t, again, pos, leader, s_lead[:, 0], trusted, hold)
         # The plan (or re-planned profile) from each car's own (delayed) time.
@@ -232,15 +232,15 @@ class Supervisor:
         # Rows whose plan already keeps the rule are sent their plan untouched (checked only on
         # the rows on their plan, not held, and commanded where the plan is).
         plan_ok = np.zeros(self.n, dtype=bool)
-        c = np.flatnonzero(self.on_plan & ~hold & (np.abs(self.s_ref - sp[:, 0]) < _TOL))
+        c = (self.on_plan & ~hold & (np.abs(self.s_ref - sp[:, 0]) < _TOL)).nonzero()[0]
         if c.size:
             sp_c, vp_c, lead_c = sp[c], vp[c], s_lead[c]
             g = lead_c - r.gamma - r.h * vp_c
             end_room = lead_c[:, -1] + v_lead[c, -1] ** 2 / (2 * r.brake) - r.gamma
-            plan_ok[c] = np.all(sp_c <= np.minimum(g + 1e-9, stop_k[c]), axis=1) & (
+            plan_ok[c] = (sp_c <= np.minimum(g + 1e-9, stop_k[c])).all(axis=1) & (
                 sp_c[:, -1] + vp_c[:, -1] ** 2 / (2 * r.brake) <= np.minimum(end_room, stop_end[c])
             )
-        work = np.flatnonzero(~plan_ok)
+        work = (~plan_ok).nonzero()[0]
         if work.size == self.n:  # every row written here: no gathers
             s_out, v_out = integrate(
                 self.s_ref,
@@ -267,7 +267,8 @@ class Supervisor:
                     dt,
                 )
         # Reasons, for the event log.
-        changed = np.any(np.abs(s_out - sp) > _TOL, axis=1) | np.any(
+        any_row = np.logical_or.reduce
+        changed = any_row(np.abs(s_out - sp) > _TOL, axis=1) | any_row(
             np.abs(v_out - vp) > _V_TOL, axis=1
         )
         log_reasons(
@@ -302,7 +303,7 @@ class Supervisor:
             self.v_ref[idx] = v_next[idx]
             snap = idx[self.on_plan[idx]]
             self.s_ref[snap] = sp1[snap]
-        keep = np.flatnonzero(plan_ok)
+        keep = plan_ok.nonzero()[0]
         if keep.size:
             self.s_ref[keep], self.v_ref[keep] = sp1[keep], vp1[keep]
         if hum.any():  # never commanded: its "command" is where it was measured
@@ -377,12 +378,12 @@ class Supervisor:
         status_v: FloatArray,
     ) -> None:
         new = pstamp > self._stamp
-        if not np.any(new):
+        if not new.any():
             return
-        sel = np.flatnonzero(new)
+        sel = new.nonzero()[0]
         span = pstamp[sel] - self._stamp[sel]
         old = self.s_meas[sel]
-        hint = old + self.v_meas[sel] * np.clip(span, 0.0, 0.1)
+        hint = old + self.v_meas[sel] * np.minimum(np.maximum(span, 0.0), 0.1)
         s = self.map.project(self.route[sel], hint, px[sel], py[sel])
         v_pose = np.where(span < 0.5, (s - old) / np.maximum(span, 1e-3), 0.0)
         status_fresh = now - status_at[sel] <= self.rules.status_timeout_s

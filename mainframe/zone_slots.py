@@ -132,7 +132,7 @@ class ZoneSlots:
         near = approach | inside
         t_in = np.full((self.n_e, n), _INF)
         t_out = np.full((self.n_e, n), _INF)
-        ep, cols = np.nonzero(near)
+        ep, cols = near.nonzero()
         if cols.size:
             at = pos[cols] - rel[ep, cols]
             both = inverse.time_at(
@@ -143,12 +143,12 @@ class ZoneSlots:
             # A car held back or catching up is predicted by the horizon it was sent (beyond
             # its end: not known to leave).
             off = ~on_plan[cols]
-            if np.any(off):
+            if off.any():
                 e_off, c_off = ep[off], cols[off]
                 exit_at = at[off] + ln[e_off, 0]
                 run = prev_s[c_off] - prev_s[c_off, :1] + pos[c_off, None]
                 past = run >= exit_at[:, None]
-                k = np.argmax(past, axis=1)
+                k = past.argmax(axis=1)
                 # Beyond the horizon's end: on at its last speed, if it is moving on.
                 v_end = prev_v[c_off, -1]
                 k_n = prev_s.shape[1]
@@ -163,7 +163,7 @@ class ZoneSlots:
         if hum.any() and v_now is not None:
             # A human car: due at the zone and out of it at its measured speed (a car standing
             # never leaves); one that moves towards a zone goes first, one that stands waits.
-            eh, ch = np.nonzero(near & hum[None, :])
+            eh, ch = (near & hum[None, :]).nonzero()
             vh = np.maximum(v_now[ch], 1e-9)
             moving = v_now[ch] > 0.02
             t_in[eh, ch] = np.where(moving, t + np.maximum(-rel[eh, ch], 0.0) / vh, _INF)
@@ -188,7 +188,7 @@ class ZoneSlots:
         holders = inside | self.granted
         self.t_in, self.t_out, self.key, self.holders, self.rel = t_in, t_out, key, holders, rel
         # The cars waiting to be let in (no slot for a human: it goes when its driver goes).
-        wp, wc = np.nonzero(approach & ~self.granted & ~hum[None, :])
+        wp, wc = (approach & ~self.granted & ~hum[None, :]).nonzero()
         if wc.size == 0:
             return s_stop, release, why
         # A rival in the zone, let in, or with an earlier slot, that is not predicted to have
@@ -203,7 +203,7 @@ class ZoneSlots:
                 & (out_at[None, :] > t_in[wp, wc][:, None])
             )
             when = np.where(in_way, out_at[None, :], -_INF)
-            j = np.argmax(when, axis=1)
+            j = when.argmax(axis=1)
             latest = when[np.arange(wc.size), j]
             has = latest > -_INF
             free_at[has] = latest[has]
@@ -213,7 +213,7 @@ class ZoneSlots:
         go = cannot_stop[wp, wc]
         self.granted[wp[go], wc[go]] = True
         held = (blocker >= 0) & ~go
-        if not np.any(held):
+        if not held.any():
             return s_stop, release, why
         hp, hc = wp[held], wc[held]
         lines = np.full((self.n_e, n), _INF)
@@ -223,10 +223,10 @@ class ZoneSlots:
         rivals = np.full((self.n_e, n), -1)
         rivals[hp, hc] = blocker[held]
         # The nearest line holds (the first entry on a tie).
-        p = np.argmin(lines, axis=0)
+        p = lines.argmin(axis=0)
         held_car = np.zeros(n, dtype=bool)
         held_car[hc] = True
-        c = np.flatnonzero(held_car)  # the held cars, in order (np.unique without its sort)
+        c = held_car.nonzero()[0]  # the held cars, in order (np.unique without its sort)
         pc = p[c]
         s_stop[c] = lines[pc, c]
         release[c] = frees[pc, c] - t
