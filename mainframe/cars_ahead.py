@@ -98,11 +98,12 @@ class CarsAhead:
         self._lo = first[:-1][route]
         self._hi = first[1:][route] - 1
         self._rows = np.arange(n)
+        self._routes_a = np.arange(n_r)
 
     def _on_routes(self, wrapped: FloatArray) -> FloatArray:
         """m, (rows, routes): each row's wrapped position as a position on every route."""
-        k = np.searchsorted(self._keys, wrapped + self._base, side="right") - 1
-        k = np.clip(k, self._lo, self._hi)
+        k = self._keys.searchsorted(wrapped + self._base, side="right") - 1
+        k = np.minimum(np.maximum(k, self._lo), self._hi)
         return self._on[k] + (wrapped - self._local[k])[:, None]
 
     def _past_splits(self, wrapped: FloatArray, length: FloatArray) -> FloatArray:
@@ -113,8 +114,8 @@ class CarsAhead:
         since = np.where(since < self._look_back_rows, since, np.nan)
         at = np.mod(self._split_a + since, self._length_a)
         # The nearest split behind the row (nan where none is near).
-        k = np.argmin(np.where(np.isnan(since), np.inf, since), axis=2)
-        return np.take_along_axis(at, k[:, :, None], axis=2)[:, :, 0]
+        k = np.where(np.isnan(since), np.inf, since).argmin(axis=2)
+        return at[self._rows[:, None], self._routes_a[None, :], k]
 
     def find(
         self, pos: FloatArray, disp: FloatArray, vel: FloatArray, alive: BoolArray, lookahead: float
@@ -134,6 +135,7 @@ class CarsAhead:
         cand = np.where(np.isnan(cand), self._past_splits(wrapped, length), cand)
         cand[self._rows, self.route] = wrapped
         cand[~alive] = np.nan
+        cand[np.isnan(cand)] = math.inf  # never ahead (cheaper here than on the cars × cars)
         # d[i, j]: how far car j is ahead of car i along i's route, wrapped into [0, length);
         # the difference lies within one length either way, so one add or subtract does what
         # np.mod does, bit for bit, at a fraction of its cost.
@@ -141,11 +143,10 @@ class CarsAhead:
         span = length[:, None]
         d = np.where(d < 0.0, d + span, np.where(d >= span, d - span, d))
         d[self._rows, self._rows] = math.inf
-        d[np.isnan(d)] = math.inf
-        j = np.argmin(d, axis=1)
+        j = d.argmin(axis=1)
         gap = d[self._rows, j]
         has = gap <= lookahead
-        ra, jj = np.flatnonzero(has), j[has]
+        ra, jj = has.nonzero()[0], j[has]
         s_lead[ra] = (pos[ra] + gap[ra])[:, None] + disp[jj]
         v_lead[ra] = vel[jj]
         leader[ra] = jj

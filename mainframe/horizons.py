@@ -42,39 +42,49 @@ def integrate(
     v_0 = np.maximum(v0, 0.0)
     if m <= _FEW:
         return _integrate_few(s0, v_0, tgt, lead_g, room_all, r, dt)
-    # Time-major, so each step works on contiguous rows. Per step the four speed bounds sit
-    # side by side: the speed it can still stop from in the room left, the time gap's speed,
-    # the target and one step of acceleration; the new speed is their minimum.
+    # Time-major, so each step works on contiguous rows. Per step the speeds it can still stop
+    # from in the room left and the time gap's speed are worked out side by side in one flat
+    # row (one call each: subtract, floor at 0, scale), then the least of them, the target and
+    # one step of acceleration, and no less than one step of braking.
     s = np.empty((k_n, m))
     v = np.empty((k_n, m))
     s[0] = s0
     v[0] = v_0
-    bounds = np.empty((k_n, 5, m))  # the four bounds, then the floor: one step of braking
-    bounds[:, 0] = room_all.T
-    bounds[:, 1] = lead_g.T
-    bounds[:, 2] = tgt.T
-    scale = np.array([[two_b], [1.0 / r.h]])
-    step = np.array([[r.accel * dt], [-r.emergency_brake * dt]])
-    half = 0.5 * dt
-    s_pred = np.empty(m)
-    tmp = np.empty(m)
-    for k in range(k_n - 1):
-        vk = v[k]
-        vn = v[k + 1]
-        w = bounds[k + 1]
-        lim = w[:2]
-        np.multiply(vk, dt, out=s_pred)
-        s_pred += s[k]
-        np.subtract(lim, s_pred, out=lim)
-        np.maximum(lim, 0.0, out=lim)
-        lim *= scale
-        np.sqrt(w[0], out=w[0])
-        np.add(vk, step, out=w[3:])
-        np.minimum.reduce(w[:4], axis=0, out=vn)
-        np.maximum(vn, w[4], out=vn)
-        np.add(vk, vn, out=tmp)
-        tmp *= half
-        np.add(s[k], tmp, out=s[k + 1])
+    lims = np.empty((k_n, 2 * m))
+    lims[:, :m] = room_all.T
+    lims[:, m:] = lead_g.T
+    tg = np.ascontiguousarray(tgt.T)
+    scale = np.repeat(np.array([two_b, 1.0 / r.h]), m)
+    # The constants as arrays: a Python float operand costs numpy a conversion on every call,
+    # and these calls are the stepping's whole cost.
+    dt_a, zero = np.full(m, dt), np.zeros(2 * m)
+    up, down, half = (
+        np.full(m, r.accel * dt),
+        np.full(m, r.emergency_brake * dt),
+        np.full(m, 0.5 * dt),
+    )
+    s_pred2 = np.empty(2 * m)
+    s_pred, s_pred_hi = s_pred2[:m], s_pred2[m:]
+    acc, floor, tmp = np.empty(m), np.empty(m), np.empty(m)
+    add, sub, mul, lo, hi = np.add, np.subtract, np.multiply, np.minimum, np.maximum
+    steps = (v[:-1], v[1:], s[:-1], s[1:], lims[1:], lims[1:, :m], lims[1:, m:], tg[1:])
+    for vk, vn, sk, sn, lim, stop_v, gap_v, tg_n in zip(*steps, strict=True):
+        mul(vk, dt_a, s_pred)
+        add(s_pred, sk, s_pred)
+        s_pred_hi[...] = s_pred
+        sub(lim, s_pred2, lim)
+        hi(lim, zero, out=lim)
+        mul(lim, scale, lim)
+        np.sqrt(stop_v, stop_v)
+        lo(stop_v, gap_v, out=vn)
+        add(vk, up, acc)
+        lo(acc, tg_n, out=acc)
+        lo(vn, acc, out=vn)
+        sub(vk, down, floor)
+        hi(vn, floor, out=vn)
+        add(vk, vn, tmp)
+        mul(tmp, half, tmp)
+        add(sk, tmp, sn)
     return s.T, v.T
 
 

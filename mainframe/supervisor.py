@@ -188,10 +188,10 @@ class Supervisor:
         self.on_plan &= ~off & ~hold
         self.replan_kept += len(self.overrides.expire(t))
         if hold.any():
-            self.overrides.drop(np.flatnonzero(hold))
+            self.overrides.drop(hold.nonzero()[0])
         last_any = np.maximum(pstamp, status_at)
         gone = np.isfinite(last_any) & (now - last_any > r.release_s)
-        for i in np.flatnonzero(gone).tolist():
+        for i in gone.nonzero()[0].tolist():
             if self.ids[i] not in self.released:
                 self.released.add(self.ids[i])
                 self._event(t, i, "release", f"unseen for {r.release_s:g} s: no longer kept clear")
@@ -209,7 +209,7 @@ class Supervisor:
         self._pending = (self._pending | lags | resume) & fresh & ~hold & alive
         new: list[int] = []
         if self._pending.any():
-            again = np.flatnonzero(self._pending)[:_ROOTS_PER_TICK]
+            again = self._pending.nonzero()[0][:_ROOTS_PER_TICK]
             self._pending[again] = False
             new = self._replan(t, again, pos, leader, s_lead[:, 0], trusted, hold)
         # The plan (or re-planned profile) from each car's own (delayed) time.
@@ -229,31 +229,46 @@ class Supervisor:
         t_k = self._t_k
         stop_k = np.where(t_k[None, :] < release[:, None], s_stop[:, None], _INF)
         stop_end = np.where(release > t_k[-1], s_stop, _INF)
-        # Rows whose plan already keeps the rule are sent their plan untouched.
-        g = s_lead - r.gamma - r.h * vp
-        end_room = s_lead[:, -1] + v_lead[:, -1] ** 2 / (2 * r.brake) - r.gamma
-        plan_ok = (
-            self.on_plan
-            & ~hold
-            & np.all(sp <= np.minimum(g + 1e-9, stop_k), axis=1)
-            & (sp[:, -1] + vp[:, -1] ** 2 / (2 * r.brake) <= np.minimum(end_room, stop_end))
-            & (np.abs(self.s_ref - sp[:, 0]) < _TOL)
-        )
-        s_out, v_out = sp.copy(), vp.copy()
-        work = np.flatnonzero(~plan_ok)
-        if work.size:
-            s_out[work], v_out[work] = integrate(
-                self.s_ref[work],
-                self.v_ref[work],
-                np.where(hold[work, None], 0.0, vp[work]),
-                s_lead[work],
-                v_lead[work],
-                np.minimum(stop_k[work], stop_end[work, None]),
+        # Rows whose plan already keeps the rule are sent their plan untouched (checked only on
+        # the rows on their plan, not held, and commanded where the plan is).
+        plan_ok = np.zeros(self.n, dtype=bool)
+        c = (self.on_plan & ~hold & (np.abs(self.s_ref - sp[:, 0]) < _TOL)).nonzero()[0]
+        if c.size:
+            sp_c, vp_c, lead_c = sp[c], vp[c], s_lead[c]
+            g = lead_c - r.gamma - r.h * vp_c
+            end_room = lead_c[:, -1] + v_lead[c, -1] ** 2 / (2 * r.brake) - r.gamma
+            plan_ok[c] = (sp_c <= np.minimum(g + 1e-9, stop_k[c])).all(axis=1) & (
+                sp_c[:, -1] + vp_c[:, -1] ** 2 / (2 * r.brake) <= np.minimum(end_room, stop_end[c])
+            )
+        work = (~plan_ok).nonzero()[0]
+        if work.size == self.n:  # every row written here: no gathers
+            s_out, v_out = integrate(
+                self.s_ref,
+                self.v_ref,
+                np.where(hold[:, None], 0.0, vp),
+                s_lead,
+                v_lead,
+                np.minimum(stop_k, stop_end[:, None]),
                 r,
                 dt,
             )
+            s_out, v_out = np.ascontiguousarray(s_out), np.ascontiguousarray(v_out)
+        else:
+            s_out, v_out = sp.copy(), vp.copy()
+            if work.size:
+                s_out[work], v_out[work] = integrate(
+                    self.s_ref[work],
+                    self.v_ref[work],
+                    np.where(hold[work, None], 0.0, vp[work]),
+                    s_lead[work],
+                    v_lead[work],
+                    np.minimum(stop_k[work], stop_end[work, None]),
+                    r,
+                    dt,
+                )
         # Reasons, for the event log.
-        changed = np.any(np.abs(s_out - sp) > _TOL, axis=1) | np.any(
+        any_row = np.logical_or.reduce
+        changed = any_row(np.abs(s_out - sp) > _TOL, axis=1) | any_row(
             np.abs(v_out - vp) > _V_TOL, axis=1
         )
         log_reasons(
@@ -274,30 +289,28 @@ class Supervisor:
         tau = self.tick_s
         s_next = s_out[:, 0] + v_out[:, 0] * tau + 0.5 * a0 * tau * tau
         v_next = v_out[:, 0] + a0 * tau
-        moved = ~plan_ok
-        if np.any(moved):
-            idx = np.flatnonzero(moved)
+        if work.size:
+            idx = work
             self.overrides.drop(idx)  # held off its profile: it follows its shifted plan
             t_plan = self.plan_time(idx, s_next[idx])
             self.delay[idx] = np.maximum(0.0, (t + tau) - t_plan)
-            sp1, vp1 = self._plan_at(t + tau, idx)
-            self.on_plan[idx] = (np.abs(vp1[:, 0] - v_next[idx]) < _V_TOL) & ~hold[idx]
+        # The plan one tick on, every row at once (each row's from its own delay and profile).
+        sp1, vp1 = self._now_plan(None, np.full((1, 1), round((t + tau) * 1e6), dtype=np.int64))
+        sp1, vp1 = sp1[:, 0], vp1[:, 0]
+        if work.size:
+            self.on_plan[idx] = (np.abs(vp1[idx] - v_next[idx]) < _V_TOL) & ~hold[idx]
             self.s_ref[idx] = s_next[idx]
             self.v_ref[idx] = v_next[idx]
-            snap = self.on_plan[idx]
-            self.s_ref[idx[snap]] = sp1[snap, 0]
-        keep = np.flatnonzero(plan_ok)
+            snap = idx[self.on_plan[idx]]
+            self.s_ref[snap] = sp1[snap]
+        keep = plan_ok.nonzero()[0]
         if keep.size:
-            sp1, vp1 = self._plan_at(t + tau, keep)
-            self.s_ref[keep], self.v_ref[keep] = sp1[:, 0], vp1[:, 0]
+            self.s_ref[keep], self.v_ref[keep] = sp1[keep], vp1[keep]
         if hum.any():  # never commanded: its "command" is where it was measured
             self.s_ref[hum] = np.where(fresh, self.s_meas, self.s_seen)[hum]
             self.v_ref[hum] = np.where(fresh, self.v_meas, self.v_seen)[hum]
         self.prev_s, self.prev_v = s_out, v_out
         return s_out, v_out
-
-    def _plan_at(self, t: float, rows: IntArray) -> tuple[FloatArray, FloatArray]:
-        return self._now_plan(rows, np.full((rows.size, 1), round(t * 1e6), dtype=np.int64))
 
     def _now_plan(self, rows: IntArray | None, t_us: IntArray) -> tuple[FloatArray, FloatArray]:
         """m, m/s: what each row (None: all) is to do at experiment times ``t_us`` (µs, (rows,
@@ -365,12 +378,12 @@ class Supervisor:
         status_v: FloatArray,
     ) -> None:
         new = pstamp > self._stamp
-        if not np.any(new):
+        if not new.any():
             return
-        sel = np.flatnonzero(new)
+        sel = new.nonzero()[0]
         span = pstamp[sel] - self._stamp[sel]
         old = self.s_meas[sel]
-        hint = old + self.v_meas[sel] * np.clip(span, 0.0, 0.1)
+        hint = old + self.v_meas[sel] * np.minimum(np.maximum(span, 0.0), 0.1)
         s = self.map.project(self.route[sel], hint, px[sel], py[sel])
         v_pose = np.where(span < 0.5, (s - old) / np.maximum(span, 1e-3), 0.0)
         status_fresh = now - status_at[sel] <= self.rules.status_timeout_s
