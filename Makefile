@@ -8,7 +8,7 @@ EXTRAS ?= test,plot,sim,desk,cluster
 STAMP  := $(VENV)/.installed-$(shell echo '$(EXTRAS)' | tr ',' '-')
 DEMO_ARGS ?=
 
-.PHONY: all demo test lint typecheck pytest bench system-deps-demo system-deps-test clean
+.PHONY: all demo test lint typecheck pytest bench native system-deps-demo system-deps-test clean
 
 all: test
 
@@ -25,6 +25,7 @@ $(STAMP): pyproject.toml
 	@$(BIN)/python -m pip --version >/dev/null 2>&1 || $(PYTHON) -m venv --clear $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[$(EXTRAS)]'
+	@$(BIN)/python tools/build_native.py --if-possible
 	@touch $@
 
 demo: system-deps-demo
@@ -49,5 +50,12 @@ bench: system-deps-test
 	@$(MAKE) --no-print-directory $(STAMP)
 	$(BIN)/python bench/run_all.py
 
+# The client's 50 Hz path compiled with mypyc (docs/native.md); the install above does it too
+# where mypyc, a C compiler and the Python headers are present. Run it again after editing one of
+# cav_client.native.MODULES: until then the client runs its Python sources.
+native: $(STAMP)
+	$(BIN)/python tools/build_native.py
+
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache
+	rm -f cav_client/*.so cav_client/native-build.json

@@ -22,14 +22,16 @@ import struct
 import termios
 import time
 from collections.abc import Awaitable, Callable
-from typing import Any
+from typing import Any, Protocol
 
 import serial
 import structlog
 
+from cav_client import native
 from cav_client.config import CavConfig
 from cav_client.core import CavCore
 from cav_client.csvlog import RunLog
+from cav_client.estimator import PoseEstimator
 from cav_client.latency_trace import LatencyTrace
 from cav_client.report import StateChange
 from cityspec.errors import UdsscError
@@ -207,6 +209,15 @@ class SerialLink:
                 port.close()
 
 
+class PacketSink(Protocol):
+    """What ``Datagrams.receive`` feeds: CavCore (the tests use a recorder)."""
+
+    estimator: PoseEstimator
+
+    def packet(self, data: bytes, now: float) -> None:
+        """A datagram received at ``now`` (s, runner clock)."""
+
+
 class Datagrams:
     """The client's UDP socket, non-blocking, read once per step: ``receive`` hands each waiting
     datagram to the core stamped with its kernel receive time on the runner's clock."""
@@ -228,7 +239,7 @@ class Datagrams:
         self._poller = select.poll()
         self._poller.register(self.sock.fileno(), select.POLLIN)
 
-    def receive(self, core: CavCore, now: float, trace: LatencyTrace | None = None) -> None:
+    def receive(self, core: PacketSink, now: float, trace: LatencyTrace | None = None) -> None:
         """Every datagram waiting, to ``core.packet`` (``now``: the runner clock, read now)."""
         waiting = self._poller.poll
         if not waiting(0):
@@ -361,7 +372,8 @@ class CavRunner:
                   serial=self.cfg.serial.url, baudrate=self.cfg.serial.baudrate,
                   log_dir=str(self.cfg.log_dir), signed=self.cfg.key_file is not None)  # fmt: skip
         log.info("started", vehicle=self.core.vehicle_id, listen=self.cfg.listen.port,
-                 serial=self.cfg.serial.url, log=str(self.runlog.path))  # fmt: skip
+                 serial=self.cfg.serial.url, log=str(self.runlog.path),
+                 native=native.describe())  # fmt: skip
         self.notifier.notify("READY=1")
         self._deadline = self.clock()
         self._last_packet = self.core.last_packet
@@ -379,7 +391,7 @@ class CavRunner:
         if self.link.port is not None:
             self.link.write(out.serial)
             if self.trace is not None:
-                self.trace.drive(out.serial)
+                self.trace.drive(core.last_seq)
         if out.status is not None:
             # The mainframe host unreachable: keep driving, keep logging.
             transport.sendto(out.status, self._dest)

@@ -161,15 +161,17 @@ async def test_runner_counts_overruns_and_keeps_its_deadlines(tmp_path):
     cfg = load_config(write_config(tmp_path, str(nano.link), free_udp_port(), free_udp_port()))
     core, runlog = build(cfg)
     notifier = Notifier({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "400000"})
-    runner = CavRunner(cfg, core, runlog, notifier=notifier)
-    real_step = core.step
+    reads = [0]
 
-    def slow_step(now: float):
-        if runner.steps == 10:
-            time.sleep(0.07)  # one step takes 3.5 periods
-        return real_step(now)
+    def clock() -> float:
+        # Once at the start, then twice a step (its time, then the delay to the next): the 22nd
+        # read begins step 11, which so takes 3.5 periods.
+        reads[0] += 1
+        if reads[0] == 22:
+            time.sleep(0.07)
+        return time.monotonic()
 
-    core.step = slow_step  # type: ignore[method-assign]
+    runner = CavRunner(cfg, core, runlog, notifier=notifier, clock=clock)
     nano.start()
     task = asyncio.create_task(runner.run())
     try:
