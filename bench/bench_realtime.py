@@ -146,7 +146,18 @@ def load() -> str:
 
 
 def cpu_s(pid: int) -> float:
-    """s, user + system CPU of a process so far."""
+    """s, CPU time of a process so far, all its threads: the scheduler's own count in ns
+    (/proc/PID/task/*/schedstat), where /proc/PID/stat counts 10 ms ticks, too coarse for a
+    process using 2 % of a core over a few seconds. Falls back to stat's user + system."""
+    total = 0
+    try:
+        for task in Path(f"/proc/{pid}/task").iterdir():
+            with contextlib.suppress(FileNotFoundError, ProcessLookupError):
+                total += int((task / "schedstat").read_text().split()[0])
+    except OSError:
+        total = 0
+    if total:
+        return total * 1e-9
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / TICK
 

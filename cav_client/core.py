@@ -319,6 +319,12 @@ class CavCore:
         """m, the last along-path error (s_des − s, + behind)"""
         return self._along
 
+    @property
+    def last_seq(self) -> int:
+        """the sequence number of the last frame built: after ``step``, its DRIVE's (the last
+        frame of its output; handshake frames go before it)"""
+        return (self._tx_seq - 1) & 0xFFFF
+
     def experiment_time(self, now: float) -> float:
         """s, experiment time on the car's clock (0 before the first start)."""
         return now - self.t0 if self.epoch is not None else 0.0

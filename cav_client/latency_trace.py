@@ -14,8 +14,6 @@ import os
 import time
 from pathlib import Path
 
-from arduino_proto.codec import FrameDecoder
-
 ENV = "UDSSC_LATENCY_TRACE"
 
 
@@ -27,7 +25,6 @@ class LatencyTrace:
         self.path = path
         self.rows: list[tuple[int, float, float, float, float]] = []
         self._pose: tuple[float, float, float] | None = None
-        self._decoder = FrameDecoder()
 
     @classmethod
     def from_env(cls, vehicle_id: int) -> LatencyTrace | None:
@@ -40,15 +37,13 @@ class LatencyTrace:
         use it."""
         self._pose = (x, y, t_packet)
 
-    def drive(self, frames: bytes) -> None:
-        """The bytes just written to the Nano (handshake frames, then the step's DRIVE)."""
+    def drive(self, seq: int) -> None:
+        """The step's DRIVE frame, sequence number ``seq``, has just been written to the Nano."""
         if self._pose is None:
             return
-        decoded = self._decoder.feed(frames)
-        if decoded:
-            x, y, tp = self._pose
-            self.rows.append((decoded[-1].seq, x, y, time.monotonic(), tp))
-            self._pose = None
+        x, y, tp = self._pose
+        self.rows.append((seq, x, y, time.monotonic(), tp))
+        self._pose = None
 
     def close(self) -> None:
         """Write the rows (once)."""

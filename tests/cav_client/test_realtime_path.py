@@ -13,10 +13,13 @@ from pathlib import Path
 
 import pytest
 
-from arduino_proto import Drive, encode_frame
+from arduino_proto import Drive, FrameDecoder, Hello
+from cav_client.core import CavCore
 from cav_client.latency_trace import LatencyTrace
 from cav_client.runner import PERIOD, PHASE_LEAD, PHASE_SLEW, Datagrams, SerialLink
 from cav_client.runner import phase_correction as corr
+
+from .conftest import straight_route
 
 
 class _Core:
@@ -139,16 +142,30 @@ def test_serial_link_reads_and_writes_the_pty_descriptor() -> None:
 
 def test_latency_trace_rows(tmp_path: Path) -> None:
     tr = LatencyTrace(tmp_path / "cav-7.csv")
-    drive = encode_frame(Drive(100, 0, 1), 41)
-    tr.drive(drive)  # no new pose: nothing
+    tr.drive(40)  # no new pose: nothing
     tr.pose(1.25, 2.5, 7.5)
-    tr.drive(encode_frame(Drive(0, 0, 0), 40) + drive)  # a handshake frame first: the DRIVE's seq
-    tr.drive(drive)  # the pose is already used
+    tr.drive(41)  # the first DRIVE after the pose
+    tr.drive(42)  # the pose is already used
     tr.close()
     lines = (tmp_path / "cav-7.csv").read_text().splitlines()
     assert lines[0] == "seq,x,y,t_write,t_packet"
     assert len(lines) == 2 and lines[1].startswith("41,1.250000,2.500000,")
     assert lines[1].endswith(",7.500000")
+
+
+def test_last_seq_is_the_steps_drive_frame() -> None:
+    """The trace names a DRIVE by ``core.last_seq``: the seq of the last frame a step wrote,
+    handshake frames (HELLO at link-up) before it included."""
+    core = CavCore(7, straight_route())
+    dec = FrameDecoder()
+    assert [f.msg for f in dec.feed(core.link_up(0.0))] == [Hello()]
+    with_hello = 0
+    for k in range(30):  # HELLO is resent every 0.2 s while the Nano does not answer
+        frames = dec.feed(core.step(0.02 * (k + 1)).serial)
+        assert isinstance(frames[-1].msg, Drive) and frames[-1].seq == core.last_seq
+        with_hello += [type(f.msg) for f in frames] == [Hello, Drive]
+    assert with_hello == 2  # at 0.2 s and 0.4 s
+    assert dec.rejected == dict.fromkeys(dec.rejected, 0)
 
 
 def test_latency_trace_is_off_unless_asked(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
