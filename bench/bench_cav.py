@@ -24,6 +24,7 @@ from pathlib import Path
 
 from arduino_proto import Telemetry, encode_frame
 from arduino_proto.emulator import EmulatedNano
+from cav_client import native
 from cav_client.core import CavCore
 from cityspec.scenario import load_scenario
 from cityspec.track import Arc, Line, Route
@@ -126,6 +127,7 @@ def run(steps: int) -> None:
     load = os.getloadavg()[0]
     print(f"route: {where}; state after warm-up: {core.state.name}; "
           f"load average {load:.1f} on {os.cpu_count()} CPUs")  # fmt: skip
+    print(f"client: {native.describe()}")
     step_only.sort()
     s_med = statistics.median(step_only) / 1000
     s_p99 = step_only[int(0.99 * len(step_only))] / 1000

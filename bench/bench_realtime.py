@@ -2,9 +2,12 @@
 outside through /proc, and the end-to-end latency from motion capture to the Nano.
 
 1. One car alone (tests/planner/data/merge.yaml, its first vehicle), the processes of
-   ``udssc demo``: each daemon's CPU (% of one core) and wakeups per second while the car is
-   idle, armed and tracking, with the client's Nano on a pty (as on a car: the world's emulated
-   Nano) and with ``emu://`` (the emulated Nano inside the client process).
+   ``udssc demo``: each daemon's CPU (% of one core, from the scheduler's ns count in
+   /proc/PID/task/*/schedstat) and context switches per second while the car is idle, armed and
+   tracking, with the client's Nano on a pty (as on a car: the world's emulated Nano) and with
+   ``emu://`` (the emulated Nano inside the client process). Where the client is compiled
+   (``make native``, docs/native.md) the pty run is made again from its Python sources; each
+   title says which one ran (the client's ``started`` event).
 2. The same tracking car with its client confined to one core and a 10 % CPU quota (cgroup v1
    cpu.cfs_quota_us; root only), as a stand-in for a Raspberry Pi 3B (about 10× slower per core
    for Python): its CPU share, overruns and worst step lateness beside the unconfined figures.
@@ -47,6 +50,7 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from cav_client import native  # noqa: E402
 from citysim.cli import profiles_for  # noqa: E402
 from citysim.demo import Fleet  # noqa: E402
 from citysim.demo_config import write_cav_configs, write_configs  # noqa: E402
@@ -227,9 +231,15 @@ class PiCgroup:
 
 
 def one_car(
-    serial: str, seconds: float, *, pi: PiCgroup | None = None, profile: Path | None = None
+    serial: str,
+    seconds: float,
+    *,
+    pi: PiCgroup | None = None,
+    profile: Path | None = None,
+    pure: bool = False,
 ) -> dict[str, Any]:
-    """The first vehicle of merge.yaml alone: CPU by phase, its client's step record, latency."""
+    """The first vehicle of merge.yaml alone: CPU by phase, its client's step record, latency.
+    ``pure``: the client runs its Python sources even where a compiled build is present."""
     full = load_scenario(MERGE)
     scenario = dataclasses.replace(full, vehicles=full.vehicles[:1])
     profiles = profiles_for(scenario, None, 4 * seconds + 20.0)
@@ -238,6 +248,9 @@ def one_car(
     layout = write_configs(scenario, profiles, run)
     fleet = Fleet(layout, 1.0)
     fleet.env["UDSSC_LATENCY_TRACE"] = str(trace)
+    fleet.env.pop(native.ENV, None)
+    if pure:
+        fleet.env[native.ENV] = "1"
     vid = scenario.vehicles[0].id
     out: dict[str, Any] = {}
     try:
@@ -291,15 +304,16 @@ def one_car(
         with contextlib.suppress(OSError):
             layout.control_socket.parent.rmdir()
     out["stopped"] = _stopped_event(layout.process_logs / "cav.log")
+    out["native"] = _stopped_event(layout.process_logs / "cav.log", "started").get("native", "?")
     out["latency"] = latency(trace, after=t_track) if serial == "pty" else None
     return out
 
 
-def _stopped_event(path: Path) -> dict[str, Any]:
+def _stopped_event(path: Path, event: str = "stopped") -> dict[str, Any]:
     for line in reversed(path.read_text(errors="replace").splitlines()):
         with contextlib.suppress(ValueError):
             ev = json.loads(line)
-            if ev.get("event") == "stopped":
+            if ev.get("event") == event:
                 return dict(ev)
     return {}
 
@@ -422,9 +436,14 @@ def main() -> None:
     args = ap.parse_args()
     print(f"bench_realtime: {load()}; other work on the machine makes these upper bounds")
     pty = one_car("pty", args.window)
-    print_cpu(f"\none car alone, Nano on a pty ({load()}):", pty)
+    print_cpu(f"\none car alone, Nano on a pty, client {pty['native']} ({load()}):", pty)
+    pure = None
+    if pty["native"].startswith("compiled"):
+        pure = one_car("pty", args.window, pure=True)
+        print_cpu(f"\nthe same, client {pure['native']} ({load()}):", pure)
     emu = one_car("emu", args.window)
-    print_cpu(f"\none car alone, Nano emu:// inside the client ({load()}):", emu)
+    print_cpu(f"\none car alone, Nano emu:// inside the client, client {emu['native']}"
+              f" ({load()}):", emu)  # fmt: skip
     fl = floor(args.window)
     print(f"  floor ({load()}): a 50 Hz loop doing only the client's syscalls {fl[0]:.2f} %"
           f" on asyncio, {fl[1]:.2f} % blocking in time.sleep; a bare time.sleep 50 Hz loop"
@@ -453,15 +472,20 @@ def main() -> None:
             print(f"  {phase:<9} {r[0]:>10.2f} {r[0] * 200:>8.0f} {q[0]:>13.2f} {r[1]:>9.0f}"
                   f" {q[1]:>12.0f} {10 * r[0]:>23.1f}")  # fmt: skip
         print(f"  tracking client: {pty['tracking']['cav'][0]:.2f} % of a core raw,"
-              f" {slow['tracking']['cav'][0]:.2f} % slowed (goal <= 1 % raw)")  # fmt: skip
+              f" {slow['tracking']['cav'][0]:.2f} % slowed (goal <= 1 % raw); client"
+              f" {pty['native']} raw, {slow['native']} slowed")  # fmt: skip
+        if pure is not None:
+            print(f"  the same client from its Python sources: {pure['tracking']['cav'][0]:.2f} %"
+                  " of a core raw")  # fmt: skip
         r = pty["stopped"]
         print(f"  steps {r.get('steps')} raw / {s.get('steps')} slowed; overruns"
               f" {r.get('overruns')} raw / {s.get('overruns')} slowed; worst step lateness"
               f" {r.get('late_max_ms')} ms raw / {s.get('late_max_ms')} ms slowed")  # fmt: skip
 
     prof_path = Path(tempfile.mkdtemp(prefix="bench-realtime-prof-")) / "cav.prof"
-    prof = one_car("pty", args.window, profile=prof_path)
-    print(f"\nwhere the tracking client's time goes ({load()}):")
+    # From the sources: cProfile sees no compiled function (their time would show as "other").
+    prof = one_car("pty", args.window, profile=prof_path, pure=True)
+    print(f"\nwhere the tracking client's time goes, client {prof['native']} ({load()}):")
     print(f"  (profiled run: client {prof['tracking']['cav'][0]:.2f} % of a core while profiled)")
     if prof_path.exists():
         print_profile(prof_path, prof["steps_profiled"])

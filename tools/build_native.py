@@ -53,6 +53,10 @@ def build(out: Path | None = None) -> Path:
             shutil.copy2(src, base / "cav_client" / src.name)
     pkg = base / "cav_client"
     paths = [f"cav_client/{m.rpartition('.')[2]}.py" for m in native.MODULES]
+    if out is not None:  # the copy imports cityspec and arduino_proto from this checkout
+        os.environ["MYPYPATH"] = os.pathsep.join(
+            p for p in (str(ROOT), os.environ.get("MYPYPATH", "")) if p
+        )
     with tempfile.TemporaryDirectory(prefix="udssc-native-") as tmp:
         cwd = os.getcwd()
         os.chdir(base)
