@@ -51,8 +51,8 @@ bench: system-deps-test
 	$(BIN)/python bench/run_all.py
 
 # The client's 50 Hz path compiled with mypyc (docs/native.md); the install above does it too
-# where mypyc, a C compiler and the Python headers are present. Run it again after editing one of
-# cav_client.native.MODULES: until then the client runs its Python sources.
+# where mypyc, a C compiler and the Python headers are present. Run it again after editing a module
+# of cav_client: until then the client runs its Python sources.
 native: $(STAMP)
 	$(BIN)/python tools/build_native.py
 

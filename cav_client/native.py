@@ -7,8 +7,9 @@ first import of ``cav_client``, whether it may:
 
 - ``UDSSC_PURE_PYTHON=1`` in the environment: the sources run (a fallback, and the reference run
   of the equivalence test);
-- a build whose recorded source digests no longer match the sources (a module edited after
-  ``make native``): the sources run, and ``describe()`` says the build is stale.
+- a build whose recorded source digests no longer match the package's sources (any module of
+  ``cav_client`` edited after ``make native``): the sources run, and ``describe()`` says the
+  build is stale.
 
 It is all or nothing: compiled modules call each other directly, so a compiled core with one
 pure module beside it would still run the compiled copy of that module's code.
@@ -44,16 +45,17 @@ GROUP = "cav_client._native"
 ENV = "UDSSC_PURE_PYTHON"
 PACKAGE_DIR = Path(__file__).resolve().parent
 MANIFEST = PACKAGE_DIR / "native-build.json"
-"""written by the build: the SHA-256 of each source it compiled"""
+"""written by the build: the SHA-256 of each source of the package it was built from"""
 
 _state = "pure"  # set once by guard(): "compiled", "pure", "forced" or "stale"
 
 
 def source_digests(directory: Path = PACKAGE_DIR) -> dict[str, str]:
-    """module → SHA-256 (hex) of its source in ``directory``."""
+    """file name → SHA-256 (hex) of every module of the package in ``directory``: the compiled
+    ones and those they use (params, failsafe, report...), whose types the compiled code relies
+    on."""
     return {
-        m: hashlib.sha256((directory / f"{m.rpartition('.')[2]}.py").read_bytes()).hexdigest()
-        for m in MODULES
+        p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(directory.glob("*.py"))
     }
 
 
@@ -122,5 +124,5 @@ def describe() -> str:
     if _state == "forced":
         return f"pure Python ({ENV} is set)"
     if _state == "stale":
-        return "pure Python (the compiled modules are older than their sources: make native)"
+        return "pure Python (the compiled modules are older than the sources: make native)"
     return "pure Python"

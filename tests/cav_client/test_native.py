@@ -67,11 +67,16 @@ SHOW = (
 def test_a_stale_build_is_not_used(build: Path, tmp_path: Path) -> None:
     shutil.copytree(build / "cav_client", tmp_path / "cav_client")
     assert _python(tmp_path, ["-c", SHOW]).startswith("compiled|compiled (mypyc")
-    lateral = tmp_path / "cav_client" / "lateral.py"
-    lateral.write_text(lateral.read_text() + "\n# edited after the build\n")
-    running, words, core_py, runner_py = _python(tmp_path, ["-c", SHOW]).split("|")
-    assert (running, core_py, runner_py) == ("pure", "True", "True")  # all the sources, not one
-    assert "older than their sources: make native" in words
+    pkg = tmp_path / "cav_client"
+    for name in ("lateral.py", "params.py"):  # a compiled module, then one the compiled ones use
+        src = pkg / name
+        before = src.read_text()
+        src.write_text(before + "\n# edited after the build\n")
+        running, words, core_py, runner_py = _python(tmp_path, ["-c", SHOW]).split("|")
+        assert (running, core_py, runner_py) == ("pure", "True", "True")  # all the sources
+        assert "older than the sources: make native" in words
+        src.write_text(before)
+    assert _python(tmp_path, ["-c", SHOW]).startswith("compiled|")
 
 
 def test_the_sources_run_when_asked(build: Path) -> None:
