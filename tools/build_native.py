@@ -29,8 +29,9 @@ def missing() -> str | None:
     """Why a build cannot run here, or None."""
     try:
         import mypyc.build  # noqa: F401
-    except ImportError:
-        return "mypyc is not installed (pip install '.[test]')"
+        import setuptools  # noqa: F401
+    except ImportError as err:
+        return f"{err.name} is not installed (pip install '.[test]')"
     if not (Path(sysconfig.get_paths()["include"]) / "Python.h").exists():
         return "the Python headers are missing (Debian: python3-dev)"
     cc = sysconfig.get_config_var("CC") or "cc"
@@ -52,6 +53,7 @@ def build(out: Path | None = None) -> Path:
         for src in (ROOT / "cav_client").glob("*.py"):
             shutil.copy2(src, base / "cav_client" / src.name)
     pkg = base / "cav_client"
+    (pkg / native.MANIFEST.name).unlink(missing_ok=True)  # not current until the build succeeds
     paths = [f"cav_client/{m.rpartition('.')[2]}.py" for m in native.MODULES]
     if out is not None:  # the copy imports cityspec and arduino_proto from this checkout
         os.environ["MYPYPATH"] = os.pathsep.join(
@@ -84,7 +86,15 @@ def main() -> int:
     if why is not None:
         print(f"build_native: not built: {why}; the client runs its Python sources")
         return 0 if args.if_possible else 1
-    pkg = build(args.out)
+    try:
+        pkg = build(args.out)
+    except (Exception, SystemExit) as err:  # setuptools ends a failed compile with SystemExit
+        if not args.if_possible:
+            raise
+        # Whatever it left is not recorded as current, so the client keeps to its sources.
+        print(f"build_native: not built: the compile failed ({err}); the client runs its Python"
+              " sources")  # fmt: skip
+        return 0
     print(f"build_native: {len(native.MODULES)} modules compiled into {pkg}")
     return 0
 
