@@ -17,6 +17,7 @@ import shutil
 import sys
 import sysconfig
 import tempfile
+import warnings
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -63,12 +64,15 @@ def build(out: Path | None = None) -> Path:
         cwd = os.getcwd()
         os.chdir(base)
         try:
-            exts = mypycify(paths, group_name=native.GROUP, target_dir=f"{tmp}/c")
-            setup(
-                name="udssc-native",
-                ext_modules=exts,
-                script_args=["-q", "build_ext", "--inplace", "--build-temp", f"{tmp}/o"],
-            )
+            with warnings.catch_warnings():
+                # setuptools' and wheel's deprecation notices say nothing about this build
+                warnings.simplefilter("ignore")
+                exts = mypycify(paths, group_name=native.GROUP, target_dir=f"{tmp}/c")
+                setup(
+                    name="udssc-native",
+                    ext_modules=exts,
+                    script_args=["-q", "build_ext", "--inplace", "--build-temp", f"{tmp}/o"],
+                )
         finally:
             os.chdir(cwd)
     manifest = {"python": sys.version.split()[0], "sources": native.source_digests(pkg)}
