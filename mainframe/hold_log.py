@@ -10,6 +10,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cityspec import wire
+from mainframe.zone_inside import AFTER, BODY, LATE
 
 if TYPE_CHECKING:
     from mainframe.supervisor import Supervisor
@@ -18,6 +19,7 @@ IntArray = npt.NDArray[np.int64]
 
 _FAULT, _STOP = int(wire.Mode.FAULT), int(wire.Mode.STOP)
 _NONE, _HOLD, _ZONE, _GAP, _CATCH_UP = range(5)
+_ZONE_OTHER = 4  # + mainframe.zone_inside's code: a zone hold other than a wait at the line
 _STALE, _NO_STATUS, _REPORTS, _HELD = range(4)
 
 
@@ -44,7 +46,9 @@ def log_reasons(
     gap = moved & (leader >= 0) & ((zp < 0) | gap_first)
     zone = moved & ~gap & (zp >= 0)
     # hold implies work: a held car is never on its plan.
-    kind = np.where(hold, _HOLD, np.where(gap, _GAP, np.where(zone, _ZONE, moved * _CATCH_UP)))
+    late = sup.zones.late
+    zone_kind = np.where(late > 0, late + _ZONE_OTHER, _ZONE)
+    kind = np.where(hold, _HOLD, np.where(gap, _GAP, np.where(zone, zone_kind, moved * _CATCH_UP)))
     a = np.where(hold, cause, np.where(gap, leader, np.where(zone, zp, 0)))
     b = np.where(hold & (cause == _REPORTS), modes, np.where(zone, zc, 0))
     old = sup._code
@@ -60,6 +64,9 @@ def log_reasons(
             why = "stop: " + _cause_text(a_i, b_i)
         elif kind_i == _ZONE:
             why = f"zone {sup.map.entries[a_i].zone_id}: {sup.ids[b_i]} first"
+        elif kind_i in _ZONE_TEXT:
+            zone_id = sup.map.entries[a_i].zone_id
+            why = _ZONE_TEXT[kind_i].format(zone=zone_id, other=sup.ids[b_i])
         elif kind_i == _GAP:
             why = f"gap to {sup.ids[a_i]}"
         elif kind_i == _CATCH_UP:
@@ -70,6 +77,13 @@ def log_reasons(
             if why:
                 sup._event(t, i, "hold", why)
             sup.reason[i] = why
+
+
+_ZONE_TEXT = {
+    _ZONE_OTHER + LATE: "zone {zone}: {other} first, too close to stop: braking hard",
+    _ZONE_OTHER + AFTER: "zone {zone}: in it after {other}, waits until {other} is out",
+    _ZONE_OTHER + BODY: "zone {zone}: {other} stands in its way",
+}
 
 
 def _cause_text(cause: int, mode: int) -> str:

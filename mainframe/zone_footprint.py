@@ -45,18 +45,70 @@ def body_extents(
     lo = np.zeros(len(entries))
     hi = np.array([e.length for e in entries])
     for p, q in zip(*np.nonzero(np.triu(roadmap.conflict)), strict=True):
-        reach = max(entries[p].control_length, entries[q].control_length, _MIN_REACH)
-        while True:
-            hit_p, hit_q, edge = _touching(roadmap, p, q, reach, gamma, length, width, look_back)
-            # Bodies still touch where the sampling ends: sample farther (a very shallow merge).
-            if not edge or reach >= _MAX_REACH:
-                break
-            reach *= 2.0
+        hit_p, hit_q = _pair_hits(roadmap, int(p), int(q), gamma, length, width, look_back)
         for k, hit in ((p, hit_p), (q, hit_q)):
             if hit.size:
                 lo[k] = min(lo[k], float(hit.min()))
                 hi[k] = max(hi[k], float(hit.max()) + _STEP)
     return lo, hi
+
+
+class TouchSpans:
+    """For two cars in one zone from conflicting roads: where on its own road each one's body
+    touches the other's, the other standing (or moving) within a stretch of its road. Offsets
+    (m) are from each entry's ``s``; built once from the map like ``body_extents``."""
+
+    def __init__(
+        self, roadmap: RoadMap, gamma: float, length: float, width: float, look_back: FloatArray
+    ) -> None:
+        self._spans: dict[tuple[int, int], tuple[float, FloatArray, FloatArray]] = {}
+        for p, q in zip(*np.nonzero(np.triu(roadmap.conflict)), strict=True):
+            hit_p, hit_q = _pair_hits(roadmap, int(p), int(q), gamma, length, width, look_back)
+            for a, b, hit_a, hit_b in ((p, q, hit_p, hit_q), (q, p, hit_q, hit_p)):
+                if not hit_a.size:
+                    continue
+                u0 = float(hit_a.min())
+                i = np.rint((hit_a - u0) / _STEP).astype(np.intp)
+                lo = np.full(int(i.max()) + 1, np.inf)
+                hi = np.full(int(i.max()) + 1, -np.inf)
+                np.minimum.at(lo, i, hit_b)
+                np.maximum.at(hi, i, hit_b)
+                self._spans[int(a), int(b)] = (u0, lo, hi)
+
+    def span(self, p: int, q: int, u_from: float, u_to: float) -> tuple[float, float] | None:
+        """m, the stretch of entry ``q``'s road over which a body there touches a body on entry
+        ``p``'s road anywhere between offsets ``u_from`` and ``u_to``; None: nowhere."""
+        got = self._spans.get((p, q))
+        if got is None:
+            return None
+        u0, lo, hi = got
+        # One sample either side: the table is sampled every _STEP.
+        a = max(int(np.floor((min(u_from, u_to) - u0) / _STEP)) - 1, 0)
+        b = min(int(np.ceil((max(u_from, u_to) - u0) / _STEP)) + 2, lo.size)
+        if a >= b:
+            return None
+        first, last = float(lo[a:b].min()), float(hi[a:b].max())
+        return (first, last + _STEP) if first <= last else None
+
+
+def _pair_hits(
+    roadmap: RoadMap,
+    p: int,
+    q: int,
+    gamma: float,
+    length: float,
+    width: float,
+    look_back: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """m, each pair of offsets from entries p's and q's ``s`` at which their bodies touch."""
+    entries = roadmap.entries
+    reach = max(entries[p].control_length, entries[q].control_length, _MIN_REACH)
+    while True:
+        hit_p, hit_q, edge = _touching(roadmap, p, q, reach, gamma, length, width, look_back)
+        # Bodies still touch where the sampling ends: sample farther (a very shallow merge).
+        if not edge or reach >= _MAX_REACH:
+            return hit_p, hit_q
+        reach *= 2.0
 
 
 def _touching(

@@ -16,7 +16,8 @@ from mainframe.cars_ahead import split_look_back
 from mainframe.fleet_rules import SupervisorRules
 from mainframe.plan_inverse import PlanInverse
 from mainframe.roadmap import RoadMap
-from mainframe.zone_footprint import body_extents
+from mainframe.zone_footprint import TouchSpans, body_extents
+from mainframe.zone_inside import LATE, ZoneInside
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -53,6 +54,8 @@ class ZoneSlots:
         """m, (entries,): where each entry's zone begins on its route, widened"""
         self.control = self._control[:, 0]
         """m, (entries,): each entry's control-zone length"""
+        spans = TouchSpans(roadmap, rules.gamma, rules.car_length, rules.car_width, look_back)
+        self.order = ZoneInside(roadmap, spans, lo, self.n)
         self.reset()
 
     def reset(self) -> None:
@@ -72,6 +75,10 @@ class ZoneSlots:
         """at the last step: each car in each zone or let in"""
         self.rel = np.full((n_e, n), np.nan)
         """m, at the last step: car position minus zone start (nan: not on that road)"""
+        self.late = np.zeros(n, dtype=np.int64)
+        """at the last step: per car, why it is held for a zone when that is not an ordinary
+        wait at its line (mainframe.zone_inside: LATE, AFTER, BODY; 0: none)"""
+        self.order.reset()
         self.queue_key = np.full((self.n_e, self.n), np.nan)
         """s, each car's place in the queue for each zone when the fleet runs without a plan:
         its arrival, ties broken by how far it then was from the zone (nearer first); fixed
@@ -103,6 +110,7 @@ class ZoneSlots:
         why_zone = np.full(n, -1)
         why_car = np.full(n, -1)
         why = (why_zone, why_car)
+        self.late = np.zeros(n, dtype=np.int64)
         if not self.n_e:
             return s_stop, release, why
         delay, v_seen, v_ref, prev_s, prev_v, on_plan = motion
@@ -184,36 +192,51 @@ class ZoneSlots:
             & (v_ref[None, :] > 0.02)
             & (-rel < v_ref[None, :] ** 2 / (2 * r.emergency_brake) + 0.5 * ZONE_MARGIN)
         )
+        # The cars in a zone together, one of them not let in: who waits for whom. A body may
+        # get as far as its horizon goes, or as far as it may have rolled out of sight.
+        adv = np.where(fresh, np.maximum(prev_s[:, -1] - prev_s[:, 0], 0.0), ext)
+        if hum.any() and v_now is not None:
+            adv = np.where(hum, np.maximum(v_now, 0.0) * (prev_s.shape[1] - 1) * dt, adv)
+        held_in = self.order.step(t, inside, self.granted, rel, adv)
         self.granted |= inside & fresh[None, :]
         holders = inside | self.granted
         self.t_in, self.t_out, self.key, self.holders, self.rel = t_in, t_out, key, holders, rel
-        # The cars waiting to be let in (no slot for a human: it goes when its driver goes).
-        wp, wc = np.nonzero(approach & ~self.granted & ~hum[None, :])
-        if wc.size == 0:
-            return s_stop, release, why
-        # A rival in the zone, let in, or with an earlier slot, that is not predicted to have
-        # left the zone before the waiting car would enter it; the latest such one holds it.
+        # The cars waiting to be let in (no slot for a human: it goes when its driver goes), and
+        # those let in that are not in yet: a zone taken after all holds them too.
+        wp, wc = np.nonzero(approach & ~hum[None, :])
         blocker = np.full(wc.size, -1)
         free_at = np.full(wc.size, -_INF)  # s, when the last rival in the way is out
-        if cols.size:
-            out_at = t_out[ep, cols] + r.slot_margin_s
+        # Committed: let in, or too close to stop before the zone even braking hard.
+        committed = self.granted[wp, wc] | cannot_stop[wp, wc]
+        if cols.size and wc.size:
+            margin = np.where(committed, 0.0, r.slot_margin_s)[:, None]
+            out_at = t_out[ep, cols][None, :] + margin
+            t_in_w = t_in[wp, wc][:, None]
             in_way = (
                 self.map.conflict[wp[:, None], ep[None, :]]
                 & (holders[ep, cols][None, :] | (key[ep, cols][None, :] < key[wp, wc][:, None]))
-                & (out_at[None, :] > t_in[wp, wc][:, None])
+                & (out_at > t_in_w)
             )
-            when = np.where(in_way, out_at[None, :], -_INF)
+            if committed.any():
+                # A committed car waits only for a rival that will not wait for it (in the zone,
+                # let in, itself too close to stop, or a person) and that it cannot clear the
+                # zone ahead of: holding it stops it partly in the zone.
+                stays = holders[ep, cols] | cannot_stop[ep, cols] | hum[cols]
+                ahead = ((t_out[wp, wc] + r.slot_margin_s)[:, None] <= t_in[ep, cols][None, :]) & ~(
+                    inside[ep, cols][None, :]
+                )
+                in_way &= ~committed[:, None] | (stays[None, :] & ~ahead)
+            when = np.where(in_way, out_at, -_INF)
             j = np.argmax(when, axis=1)
             latest = when[np.arange(wc.size), j]
             has = latest > -_INF
             free_at[has] = latest[has]
             blocker[has] = cols[j[has]]
-        # A car too close to stop even braking hard goes (holding it would stop it inside the
-        # zone); a car free to go is let in once it is committed.
-        go = cannot_stop[wp, wc]
-        self.granted[wp[go], wc[go]] = True
-        held = (blocker >= 0) & ~go
-        if not np.any(held):
+        # A car is let in once it is committed and nothing holds it; one held after all is no
+        # longer let in (it comes into the zone, if it cannot stop, as a car not let in).
+        held = blocker >= 0
+        self.granted[wp, wc] = np.where(held, False, self.granted[wp, wc] | committed)
+        if not np.any(held) and held_in is None:
             return s_stop, release, why
         hp, hc = wp[held], wc[held]
         lines = np.full((self.n_e, n), _INF)
@@ -222,6 +245,19 @@ class ZoneSlots:
         frees[hp, hc] = free_at[held]
         rivals = np.full((self.n_e, n), -1)
         rivals[hp, hc] = blocker[held]
+        kinds = np.zeros((self.n_e, n), dtype=np.int64)
+        kinds[hp, hc] = np.where(committed[held], LATE, 0)
+        if held_in is not None:
+            # In a zone: held until further notice (the other car is seen out, or away).
+            in_lines, in_rivals, in_kinds = held_in
+            ip, ic = np.nonzero(in_kinds > 0)
+            lines[ip, ic] = pos[ic] + in_lines[ip, ic] - ZONE_MARGIN
+            frees[ip, ic] = _INF
+            rivals[ip, ic] = in_rivals[ip, ic]
+            kinds[ip, ic] = in_kinds[ip, ic]
+            hc = np.concatenate([hc, ic])
+        if hc.size == 0:
+            return s_stop, release, why
         # The nearest line holds (the first entry on a tie).
         p = np.argmin(lines, axis=0)
         c = np.unique(hc)
@@ -230,4 +266,5 @@ class ZoneSlots:
         release[c] = frees[pc, c] - t
         why_zone[c] = pc
         why_car[c] = rivals[pc, c]
+        self.late[c] = kinds[pc, c]
         return s_stop, release, why
