@@ -201,13 +201,16 @@ class ZoneSlots:
         self.granted |= inside & fresh[None, :]
         holders = inside | self.granted
         self.t_in, self.t_out, self.key, self.holders, self.rel = t_in, t_out, key, holders, rel
-        # The cars waiting to be let in (no slot for a human: it goes when its driver goes), and
-        # those let in that are not in yet: a zone taken after all holds them too.
-        wp, wc = np.nonzero(approach & ~hum[None, :])
+        # The cars waiting to be let in (no slot for a human: it goes when its driver goes), those
+        # let in that are not in yet (a zone taken after all holds them too), and those in a
+        # zone without being let in.
+        unlet = inside & self.order.unlet & ~hum[None, :]
+        wp, wc = np.nonzero((approach & ~hum[None, :]) | unlet)
         blocker = np.full(wc.size, -1)
         free_at = np.full(wc.size, -_INF)  # s, when the last rival in the way is out
-        # Committed: let in, or too close to stop before the zone even braking hard.
-        committed = self.granted[wp, wc] | cannot_stop[wp, wc]
+        # Committed: let in, too close to stop before the zone even braking hard, or in it.
+        in_row = inside[wp, wc]
+        committed = self.granted[wp, wc] | cannot_stop[wp, wc] | in_row
         if cols.size and wc.size:
             margin = np.where(committed, 0.0, r.slot_margin_s)[:, None]
             out_at = t_out[ep, cols][None, :] + margin
@@ -226,6 +229,12 @@ class ZoneSlots:
                     inside[ep, cols][None, :]
                 )
                 in_way &= ~committed[:, None] | (stays[None, :] & ~ahead)
+            if in_row.any():
+                # One in the zone waits only for a person driving at it; the cars in the zone
+                # with it go in the order they came in (mainframe.zone_inside), the cars coming
+                # up wait for it.
+                at_it = hum[cols] & approach[ep, cols]
+                in_way &= ~in_row[:, None] | at_it[None, :]
             when = np.where(in_way, out_at, -_INF)
             j = np.argmax(when, axis=1)
             latest = when[np.arange(wc.size), j]
@@ -251,7 +260,10 @@ class ZoneSlots:
             # In a zone: held until further notice (the other car is seen out, or away).
             in_lines, in_rivals, in_kinds = held_in
             ip, ic = np.nonzero(in_kinds > 0)
-            lines[ip, ic] = pos[ic] + in_lines[ip, ic] - ZONE_MARGIN
+            line_in = pos[ic] + in_lines[ip, ic] - ZONE_MARGIN
+            nearer = line_in < lines[ip, ic]
+            ip, ic, line_in = ip[nearer], ic[nearer], line_in[nearer]
+            lines[ip, ic] = line_in
             frees[ip, ic] = _INF
             rivals[ip, ic] = in_rivals[ip, ic]
             kinds[ip, ic] = in_kinds[ip, ic]
