@@ -35,14 +35,17 @@ def scenario() -> Scenario:
     return load_scenario(TWO_LOOPS)
 
 
-def make_core(sc: Scenario, s0: dict[int, float], human: int | None) -> MainframeCore:
+def make_core(
+    sc: Scenario, s0: dict[int, float], human: int | None, speeds: dict[int, float] | None = None
+) -> MainframeCore:
+    speeds = speeds or {}
     specs = [
         CavSpec(
             v.id,
             v.route,
             sc.routes[v.route],
             ("127.0.0.1", 9),
-            constant_profile(v.id, V, 120.0, s0=s0[v.id], ramp=2.0),
+            constant_profile(v.id, speeds.get(v.id, V), 120.0, s0=s0[v.id], ramp=2.0),
             human=v.id == human,
         )
         for v in sc.vehicles
@@ -168,3 +171,67 @@ def test_a_cav_too_close_to_stop_brakes_hard_and_waits_inside_while_the_zone_is_
     ]
     assert rep["vehicles"]["1"]["interventions"] >= 1  # type: ignore[index]
     assert rep["vehicles"]["3"]["interventions"] == 0  # type: ignore[index]
+
+
+def test_a_cav_too_close_to_stop_goes_on_when_it_clears_the_zone_before_the_other_comes(
+    scenario: Scenario,
+) -> None:
+    # As above, but car 3's driver sets off from 0.55 m before x1's stretch at 0.1 m/s: it
+    # reaches x1 in 5.5 s, CAV 1 is through x1 in under 2 s. Braking would only stop CAV 1 in
+    # x1, in car 3's way: it carries on at its plan's speed.
+    mf = make_core(scenario, {1: 0.5, 2: 4.5, 3: 0.0}, human=3)
+    a0, b0 = x1_start(mf, 0), x1_start(mf, 1)
+    stand = b0 - 0.55
+    mf = make_core(scenario, {1: 0.5, 2: 4.5, 3: stand}, human=3)
+    sup = mf.supervisor
+    assert sup is not None
+    floor = Floor(mf, scenario, human=3)
+    while floor.last[1] < a0 - 0.15:
+        floor.tick(stand)
+        assert floor.k < 2000
+    k_go = floor.k
+    speeds = []
+    for _ in range(120):
+        floor.tick(stand + 0.1 * (floor.k - k_go + 1) * 0.02)
+        speeds.append(floor.v[1])
+    e_a = next(k for k, e in enumerate(sup.map.entries) if e.zone_id == "x1" and e.route == 0)
+    assert floor.last[1] > a0 + float(sup.zones.zone_len[e_a, 0])  # through x1
+    assert min(speeds) == pytest.approx(V, abs=1e-6)  # never braked
+    assert floor.last[3] < b0  # car 3 had not reached x1
+    assert not [e for e in mf.supervision()["events"] if e["vehicle_id"] == 1]  # type: ignore[union-attr]
+
+
+def test_a_car_in_a_zone_stops_short_of_a_car_that_came_in_after_it_and_stands_in_its_way(
+    scenario: Scenario,
+) -> None:
+    # CAV 1 creeps into x1 at 0.05 m/s past human car 3, who stands 5 cm short of x1's stretch
+    # on loop b. As CAV 1 comes in, car 3's driver drives into x1 at 0.3 m/s and stops with its
+    # tail still over loop a (0.3 m into its 0.38 m stretch) for 3.8 s, then drives on. CAV 1
+    # came in first, but its way on runs into car 3's body: it stops short of it and waits.
+    mf = make_core(scenario, {1: 0.5, 2: 4.5, 3: 0.0}, human=3)
+    a0, b0 = x1_start(mf, 0), x1_start(mf, 1)
+    stand = b0 - 0.05
+    mf = make_core(scenario, {1: a0 - 0.4, 2: 4.5, 3: stand}, human=3, speeds={1: 0.05})
+    sup = mf.supervisor
+    assert sup is not None
+    floor = Floor(mf, scenario, human=3)
+    route_a, route_b = scenario.routes["a"], scenario.routes["b"]
+    while floor.last[1] < a0:
+        floor.tick(stand)
+        assert floor.k < 2000
+    assert floor.v[1] == pytest.approx(0.05, abs=1e-6)  # nothing held it: car 3 stood
+    h = stand
+    held_at = []
+    for j in range(420):
+        h = min(h + 0.3 * 0.02, b0 + 0.3) if j < 250 else h + 0.3 * 0.02
+        floor.tick(h)
+        one = corners(*route_a.pose_at(route_a.wrap(floor.last[1])))
+        three = corners(*route_b.pose_at(route_b.wrap(h)))
+        assert not rectangles_overlap(one, three)
+        if 50 <= j < 250:
+            held_at.append(floor.last[1])
+    # It braked as car 3 came in, and stood short of car 3's way while car 3 stood in its way.
+    assert max(held_at) < a0 + 0.02 and max(held_at) - min(held_at) < 1e-4
+    assert floor.last[1] > a0 + 0.1  # car 3 out of x1: it went on
+    holds = [e["what"] for e in mf.supervision()["events"] if e["vehicle_id"] == 1]  # type: ignore[union-attr]
+    assert holds[0] == "zone x1: 3 stands in its way"
