@@ -259,7 +259,7 @@ class ZoneSlots:
         if held_in is not None:
             # In a zone: held until further notice (the other car is seen out, or away).
             in_lines, in_rivals, in_kinds = held_in
-            ip, ic = np.nonzero(in_kinds > 0)
+            ip, ic = np.nonzero((in_kinds > 0) & ~hum[None, :])  # a person is never held
             line_in = pos[ic] + in_lines[ip, ic] - ZONE_MARGIN
             nearer = line_in < lines[ip, ic]
             ip, ic, line_in = ip[nearer], ic[nearer], line_in[nearer]
