@@ -56,6 +56,11 @@ class ZoneInside:
         self.unlet = np.zeros((n_e, self.n), dtype=bool)
         """each car in each zone that came in without being let in"""
 
+    @property
+    def was_in(self) -> BoolArray:
+        """(entries, cars): each car in each zone at the last step"""
+        return ~np.isnan(self.entered)
+
     def step(
         self, t: float, inside: BoolArray, granted: BoolArray, rel: FloatArray, adv: FloatArray
     ) -> tuple[FloatArray, IntArray, IntArray] | None:

@@ -127,7 +127,11 @@ class ZoneSlots:
         reach = np.maximum(
             self._control, v_ref.max(initial=0.0) ** 2 / (2 * r.brake) + r.car_length
         )
-        inside = (rel + ext[None, :] >= 0.0) & (rel < ln) & alive[None, :]
+        # A car that was in stays in until it is out the far side: its measured position may
+        # wobble back over the start (cars do not reverse).
+        was_in = self.order.was_in
+        inside = ((rel + ext[None, :] >= 0.0) | (was_in & (rel > -ZONE_MARGIN))) & (rel < ln)
+        inside &= alive[None, :]
         approach = (rel >= -reach) & (rel < 0.0) & alive[None, :] & ~inside
         self.granted &= inside | approach
         self.arrival = np.where(approach | inside, self.arrival, np.nan)
