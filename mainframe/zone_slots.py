@@ -1,9 +1,11 @@
 """The fleet supervisor's conflict-zone rule: which car may enter which zone now, and where a car
 that may not must stop. Zones hold route positions (the planner's rule): a car is in a zone from
 its entry s to s + S, widened on each road to wherever its body can touch a body on a conflicting
-road (mainframe.zone_footprint). State: when each car reached each control zone, and who has
-been let in. Per tick: (entries × cars) and (waiting × approaching) numpy operations, no loop over
-zones."""
+road (mainframe.zone_footprint). A car too close to stop before a zone is let in, and held after
+all (braking as hard as it may) only by a rival that will not wait for it; cars in a zone together
+go in the order they came in (mainframe.zone_inside). State: when each car reached each control
+zone, and who has been let in. Per tick: (entries × cars) and (waiting × approaching) numpy
+operations, no loop over zones."""
 
 from __future__ import annotations
 
