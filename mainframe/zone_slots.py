@@ -231,7 +231,10 @@ class ZoneSlots:
                 # let in, itself too close to stop, or a person) and that it cannot clear the
                 # zone ahead of: holding it stops it partly in the zone.
                 stays = holders[ep, cols] | cannot_stop[ep, cols] | hum[cols]
-                ahead = ((t_out[wp, wc] + r.slot_margin_s)[:, None] <= t_in[ep, cols][None, :]) & ~(
+                # Out of the zone if it goes on now as fast as it may (a car being held slows,
+                # so once held it tends to stay held).
+                carry_out = t + _time_to(ln[wp, 0] - rel[wp, wc], v_ref[wc], r.accel, r.v_max)
+                ahead = ((carry_out + r.slot_margin_s)[:, None] <= t_in[ep, cols][None, :]) & ~(
                     inside[ep, cols][None, :]
                 )
                 in_way &= ~committed[:, None] | (stays[None, :] & ~ahead)
@@ -261,7 +264,9 @@ class ZoneSlots:
         rivals = np.full((self.n_e, n), -1)
         rivals[hp, hc] = blocker[held]
         kinds = np.zeros((self.n_e, n), dtype=np.int64)
-        kinds[hp, hc] = np.where(committed[held], LATE, 0)
+        # It will stop in the zone: too close to stop before it even braking hard.
+        in_it = -rel[hp, hc] < v_ref[hc] ** 2 / (2 * r.emergency_brake)
+        kinds[hp, hc] = np.where(committed[held] & in_it, LATE, 0)
         if held_in is not None:
             # In a zone: held until further notice (the other car is seen out, or away).
             in_lines, in_rivals, in_kinds = held_in
@@ -286,3 +291,12 @@ class ZoneSlots:
         why_car[c] = rivals[pc, c]
         self.late[c] = kinds[pc, c]
         return s_stop, release, why
+
+
+def _time_to(d: FloatArray, v0: FloatArray, accel: float, v_max: float) -> FloatArray:
+    """s to cover ``d`` (m) from ``v0`` (m/s), accelerating at ``accel`` up to ``v_max``."""
+    v0 = np.clip(v0, 0.0, v_max)
+    t_up = (v_max - v0) / accel
+    d_up = 0.5 * (v0 + v_max) * t_up
+    short = (np.sqrt(v0 * v0 + 2.0 * accel * np.maximum(d, 0.0)) - v0) / accel
+    return np.where(d <= d_up, short, t_up + (d - d_up) / v_max)
