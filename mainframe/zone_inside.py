@@ -84,14 +84,15 @@ class ZoneInside:
             for p, d in cars_in:
                 if not conflict[q, p] or d == c:
                     continue
-                # Who came in first: the earlier entry, then one let in before one not.
+                # Who came in first: the earlier entry, then one let in before one not, then
+                # the one farther in (each pair of unlet cars is counted from one side only).
                 ec, ed = self.entered[q, c], self.entered[p, d]
-                if ed < ec or (ed == ec and not self.unlet[p, d]):
+                d_unlet = bool(self.unlet[p, d])
+                deeper = (rel[p, d], -d) > (rel[q, c], -c)
+                if ed < ec or (ed == ec and (not d_unlet or deeper)):
                     pairs.append((int(p), int(d), int(q), int(c)))
-                elif ec < ed and not self.unlet[p, d]:
+                elif ec < ed and not d_unlet:
                     pairs.append((int(q), int(c), int(p), int(d)))
-                elif ec < ed:  # both came in unlet: counted once, from the later one's side
-                    continue
         for p, f, q, s in pairs:
             # f came in first, s after it. Where f's body meets s's, s anywhere it may get to.
             u_f = float(rel[p, f] + self.lo[p])
