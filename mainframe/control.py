@@ -12,6 +12,7 @@ directory (``check_socket_dir``), and ``ctl`` refuses to talk through one (``che
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import os
@@ -129,6 +130,32 @@ def check_socket_dir(path: Path, file: str) -> None:
             file=file,
             where=where,
         )
+
+
+def listening_socket(path: Path, mode: int = 0o660) -> socket.socket:
+    """A Unix stream socket listening at ``path`` with ``mode``. It is bound and listening
+    under a temporary name in the same directory and then renamed, so a client that sees the
+    path can connect at once and never finds it with the umask's mode. Raises OSError."""
+    names = (f".{path.name}.{os.getpid()}", f".{os.getpid()}")
+    fits = [path.with_name(n) for n in names if len(os.fsencode(path.with_name(n))) <= SUN_PATH_MAX]
+    tmp = fits[0] if fits else None  # a path at the limit: bound in place (mode set after)
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        where = tmp or path
+        with contextlib.suppress(FileNotFoundError):
+            where.unlink()
+        sock.bind(str(where))
+        sock.listen(BACKLOG)
+        os.chmod(where, mode)
+        if tmp is not None:
+            os.rename(tmp, path)
+    except OSError:
+        sock.close()
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+        raise
+    return sock
 
 
 def check_peer(path: Path) -> None:

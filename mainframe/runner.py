@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import os
 import signal
 import socket
 import stat
@@ -19,7 +18,14 @@ from cityspec.sdnotify import Notifier
 from cityspec.wire import MAX_PACKET, Status
 from mainframe.commands import command, peer_name, safe_command
 from mainframe.config import MainframeConfig
-from mainframe.control import BACKLOG, MAX_REQUEST, check_socket_dir, error_reply, handle_line
+from mainframe.control import (
+    BACKLOG,
+    MAX_REQUEST,
+    check_socket_dir,
+    error_reply,
+    handle_line,
+    listening_socket,
+)
 from mainframe.core import MainframeCore
 from mainframe.lateness import Lateness
 from mainframe.logs import EventLog, PoseLog, StatusLog
@@ -239,17 +245,16 @@ class MainframeDaemon:
             finally:
                 probe.close()
         try:
-            server = await asyncio.start_unix_server(
-                self._on_control, path=str(path), limit=MAX_REQUEST + 1, backlog=BACKLOG
-            )
+            sock = listening_socket(path)
         except OSError as err:
             raise UdsscError(
                 f"cannot listen: {err.strerror or err}",
                 file=str(self.cfg.path),
                 where=f"control_socket ({path})",
             ) from None
-        os.chmod(path, 0o660)
-        return server
+        return await asyncio.start_unix_server(
+            self._on_control, sock=sock, limit=MAX_REQUEST + 1, backlog=BACKLOG
+        )
 
     async def _close(self) -> None:
         loop = asyncio.get_running_loop()

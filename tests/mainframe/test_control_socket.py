@@ -10,6 +10,7 @@ import errno
 import json
 import os
 import socket
+import stat
 import threading
 from pathlib import Path
 from typing import Any
@@ -263,3 +264,54 @@ def test_handle_line_answers_anything_with_one_json_line(data: bytes) -> None:
     doc = json.loads(reply)
     assert isinstance(doc, dict) and isinstance(doc["ok"], bool)
     assert doc["ok"] == bool(seen) and len(seen) <= 1
+
+
+async def test_the_socket_listens_and_has_its_mode_before_its_path_appears(
+    make_config: Any,
+    receivers: Any,
+    daemon: Any,
+    ctl: Any,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    seen: list[tuple[bool, int, bool]] = []
+    real_rename = os.rename
+
+    def watched(src: Any, dst: Any) -> None:
+        st = os.lstat(src)
+        probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        try:
+            probe.connect(str(src))
+            listening = True
+        except OSError:
+            listening = False
+        finally:
+            probe.close()
+        seen.append((stat.S_ISSOCK(st.st_mode), stat.S_IMODE(st.st_mode), listening))
+        real_rename(src, dst)
+
+    monkeypatch.setattr(control.os, "rename", watched)
+    rx = await receivers(1)
+    await daemon(make_config([rx[0].port]))
+    sock = tmp_path / "ctl.sock"
+    assert seen == [(True, 0o660, True)]
+    assert stat.S_IMODE(sock.lstat().st_mode) == 0o660
+    assert sorted(p.name for p in sock.parent.glob(".ctl.sock*")) == []  # no temporary left
+    assert (await ctl(sock, "status"))["ok"]
+
+
+def test_a_socket_path_at_the_length_limit_listens_with_its_mode(tmp_path: Path) -> None:
+    room = control.SUN_PATH_MAX - len(os.fsencode(tmp_path)) - len("/m.sock") - 1
+    d = tmp_path / ("d" * room)
+    d.mkdir()
+    path = d / "m.sock"
+    assert len(os.fsencode(path)) == control.SUN_PATH_MAX
+    s = control.listening_socket(path)
+    try:
+        assert stat.S_ISSOCK(path.lstat().st_mode) and stat.S_IMODE(path.lstat().st_mode) == 0o660
+        probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        probe.connect(str(path))
+        probe.close()
+        assert [p.name for p in d.iterdir()] == ["m.sock"]
+    finally:
+        s.close()
