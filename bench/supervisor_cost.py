@@ -9,13 +9,13 @@ re-plan event (one stopped car going again, with the cars re-planned after it)."
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from citysim.freeflow import spread_vehicles
 from cityspec import wire
-from cityspec.scenario import Scenario, VehicleSpec, load_scenario
+from cityspec.scenario import Scenario, load_scenario
 from mainframe.core import CavSpec, CoreSettings, MainframeCore
 from mainframe.live import cruise_profiles
 from mainframe.supervisor import fleet_for
@@ -24,17 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def fleet_scenario(n: int) -> Scenario:
-    sc = load_scenario(ROOT / "scenarios" / "udssc.yaml")
-    routes = list(sc.routes)
-    total = sum(sc.routes[r].length for r in routes)
-    cars = []
-    vid = 1
-    for r in routes:
-        k = max(1, round(n * sc.routes[r].length / total)) if r != routes[-1] else n - len(cars)
-        gap = sc.routes[r].length / k
-        cars.extend(VehicleSpec(vid + j, r, j * gap, False) for j in range(k))
-        vid += k
-    return replace(sc, vehicles=tuple(cars[:n]))
+    return spread_vehicles(load_scenario(ROOT / "scenarios" / "udssc.yaml"), n)
 
 
 def supervisor_cost(n: int, ticks: int) -> dict[str, float]:

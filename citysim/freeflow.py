@@ -9,12 +9,12 @@ collision-free when tracked, so the closed-loop emulation has something sensible
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from cityspec.profiles import SpeedProfile
-from cityspec.scenario import Scenario
+from cityspec.scenario import Scenario, VehicleSpec
 from cityspec.track import Route
 
 _LANE_HALF_WIDTH = 0.06  # m: another car this close to my path counts as in my lane
@@ -140,3 +140,19 @@ def _leader_gap(
         if gap > 0.0 and (best is None or gap < best):
             best = gap
     return best
+
+
+def spread_vehicles(scenario: Scenario, n: int) -> Scenario:
+    """``scenario`` with its vehicles replaced by ``n`` CAVs (ids 1…n) spread over its routes in
+    proportion to their lengths, evenly spaced along each (at least one per route)."""
+    routes = list(scenario.routes)
+    total = sum(scenario.routes[r].length for r in routes)
+    cars: list[VehicleSpec] = []
+    vid = 1
+    for r in routes:
+        length = scenario.routes[r].length
+        k = max(1, round(n * length / total)) if r != routes[-1] else n - len(cars)
+        gap = length / k if k > 0 else 0.0
+        cars.extend(VehicleSpec(vid + j, r, j * gap, False) for j in range(k))
+        vid += k
+    return replace(scenario, vehicles=tuple(cars[:n]))

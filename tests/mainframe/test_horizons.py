@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -20,9 +19,10 @@ from hypothesis import strategies as st
 
 import mainframe.supervisor as supervisor_mod
 from citysim.faults import parse_fault
+from citysim.freeflow import spread_vehicles
 from citysim.overlaps import fault_run
 from cityspec import wire
-from cityspec.scenario import Scenario, VehicleSpec, load_scenario
+from cityspec.scenario import Scenario, load_scenario
 from mainframe.core import CavSpec, CoreSettings, MainframeCore
 from mainframe.fleet_rules import SupervisorRules
 from mainframe.horizons import integrate
@@ -125,17 +125,7 @@ def recorded(monkeypatch: pytest.MonkeyPatch) -> Iterator[Recorded]:
 
 def _fleet(n: int) -> Scenario:
     """n cars spread evenly over the default city's loops (the supervisor benchmark's fleet)."""
-    sc = load_scenario(ROOT / "scenarios" / "udssc.yaml")
-    routes = list(sc.routes)
-    total = sum(sc.routes[r].length for r in routes)
-    cars: list[VehicleSpec] = []
-    vid = 1
-    for r in routes:
-        k = max(1, round(n * sc.routes[r].length / total)) if r != routes[-1] else n - len(cars)
-        gap = sc.routes[r].length / k
-        cars.extend(VehicleSpec(vid + j, r, j * gap, False) for j in range(k))
-        vid += k
-    return replace(sc, vehicles=tuple(cars[:n]))
+    return spread_vehicles(load_scenario(ROOT / "scenarios" / "udssc.yaml"), n)
 
 
 def _live_city(n: int, ticks: int, t_stop: float) -> None:
